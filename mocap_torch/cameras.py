@@ -61,14 +61,17 @@ def rotation_to_rodrigues(R: torch.Tensor) -> torch.Tensor:
     if R.shape[-2:] != (3, 3):
         raise ValueError(f"R must have shape (..., 3, 3), got {tuple(R.shape)}")
     tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    cos = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0)
-    theta = torch.acos(cos)
     w = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    sin = torch.sin(theta)
-    generic = w * (theta / (2.0 * sin.clamp_min(1e-12)))[..., None]
+    # the angle from atan2(sin, cos): acos alone loses precision near 0 and pi
+    sin = 0.5 * (w * w).sum(-1).clamp_min(1e-30).sqrt()  # |w| = 2 sin(theta)
+    cos = (tr - 1.0) / 2.0
+    theta = torch.atan2(sin, cos)
+    generic = w * (theta / (2.0 * sin))[..., None]
     small = w * (0.5 + theta**2 / 12.0)[..., None]
-    # near pi: axis from the largest column of (R + I) / 2
-    B = (R + torch.eye(3, dtype=R.dtype, device=R.device)) / 2.0
+    # near pi: (R + R^T) / 2 = cos I + (1 - cos) a a^T, so a a^T = (S - cos I) / (1 - cos)
+    eye = torch.eye(3, dtype=R.dtype, device=R.device)
+    S = (R + R.transpose(-1, -2)) / 2.0
+    B = (S - cos[..., None, None] * eye) / (1.0 - cos).clamp_min(1e-12)[..., None, None]
     diag = torch.diagonal(B, dim1=-2, dim2=-1)
     idx = diag.argmax(-1)
     col = torch.gather(B, -1, idx[..., None, None].expand(*B.shape[:-1], 1))[..., 0]
@@ -77,7 +80,8 @@ def rotation_to_rodrigues(R: torch.Tensor) -> torch.Tensor:
     sign = torch.where((axis * w).sum(-1, keepdim=True) < 0, -1.0, 1.0)
     near_pi = axis * sign * theta[..., None]
     out = torch.where((theta < 1e-4)[..., None], small, generic)
-    return torch.where((theta > torch.pi - 1e-3)[..., None], near_pi, out)
+    # the direction of w is noisy once sin(theta) is small: use the symmetric part from 3 rad on
+    return torch.where((theta > 3.0)[..., None], near_pi, out)
 
 
 def distort(xy: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:

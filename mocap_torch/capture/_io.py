@@ -1,0 +1,163 @@
+"""Small helpers shared by the capture readers and writers: atomic writes and a TOML writer."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+try:  # Python >= 3.11
+    import tomllib as _tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as _tomllib  # type: ignore[no-redef]
+
+from ..errors import CaptureError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "toml_dumps", "load_toml"]
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            mode = path.stat().st_mode & 0o777
+        except OSError:
+            mode = 0o644
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def load_toml(path: str | os.PathLike) -> dict:
+    """Parse a TOML file; any problem (missing, unreadable, not UTF-8, not TOML) is a :class:`CaptureError`."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise CaptureError(path, "file not found") from None
+    except OSError as e:
+        raise CaptureError(path, f"cannot read the file ({e.strerror or e})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise CaptureError(path, f"not UTF-8 text (byte {e.start})") from None
+    try:
+        return _tomllib.loads(text)
+    except _tomllib.TOMLDecodeError as e:
+        raise CaptureError(path, f"not valid TOML ({e})") from None
+    except (RecursionError, ValueError, TypeError) as e:
+        raise CaptureError(path, f"not valid TOML ({type(e).__name__}: {e})") from None
+
+
+# ----------------------------------------------------------------------------- TOML writer
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+_ESC = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def _str(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in _ESC:
+            out.append(_ESC[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key(k: str) -> str:
+    k = str(k)
+    return k if _BARE.match(k) else _str(k)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return list(v)
+    return v
+
+
+def _value(v: Any) -> str:
+    v = _plain(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return _str(v)
+    if isinstance(v, (_dt.datetime, _dt.date, _dt.time)):
+        return v.isoformat()
+    if isinstance(v, (list,)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _is_table(v: Any) -> bool:
+    return isinstance(v, Mapping)
+
+
+def _is_aot(v: Any) -> bool:
+    v = _plain(v)
+    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, Mapping) for x in v)
+
+
+def _body(lines: list[str], prefix: list[str], d: Mapping) -> None:
+    for k, v in d.items():
+        if v is None or _is_table(v) or _is_aot(v):
+            continue
+        lines.append(f"{_key(k)} = {_value(v)}")
+    for k, v in d.items():
+        if _is_table(v):
+            name = ".".join(_key(p) for p in [*prefix, k])
+            lines.append("")
+            lines.append(f"[{name}]")
+            _body(lines, [*prefix, k], v)
+    for k, v in d.items():
+        if not _is_table(v) and _is_aot(v):
+            name = ".".join(_key(p) for p in [*prefix, k])
+            for item in _plain(v):
+                lines.append("")
+                lines.append(f"[[{name}]]")
+                _body(lines, [*prefix, k], item)
+
+
+def toml_dumps(d: Mapping) -> str:
+    """A small TOML writer: scalars, arrays, tables and arrays of tables; floats at full precision."""
+    lines: list[str] = []
+    _body(lines, [], d)
+    while lines and lines[0] == "":
+        lines.pop(0)
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,543 @@
+"""The capture folder: calibration, scene, loading sequenceB_1, writing and reading back, videos, errors."""
+
+import math
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from PIL import Image
+
+from mocap_torch.capture import (
+    CameraCalibration,
+    CaptureWriter,
+    FrameBatch,
+    Obstacle,
+    Occlusion,
+    Scene,
+    Trc,
+    load_capture,
+    read_calibration,
+    read_scene,
+    write_calibration,
+    write_scene,
+)
+from mocap_torch.errors import CaptureError
+
+W, H, V, F = 32, 24, 2, 3
+
+
+def make_calibs(n=V, w=W, h=H) -> list[CameraCalibration]:
+    return [
+        CameraCalibration(
+            name=f"cam{v + 1}",
+            size=(float(w), float(h)),
+            matrix=[[30.0 + v, 0.0, (w - 1) / 2], [0.0, 30.5 + v, (h - 1) / 2], [0.0, 0.0, 1.0]],
+            distortions=[-0.1 * v, 0.01, 0.0, 0.0] + ([0.001] if v % 2 else []),
+            rotation=[0.1 + v, -0.2, 1.0 / 3.0],
+            translation=[0.1, 0.2 * v, 3.0 + math.pi],
+        )
+        for v in range(n)
+    ]
+
+
+# ----------------------------------------------------------------------------- calibration
+def test_calibration_round_trip(tmp_path):
+    cams = make_calibs(3)
+    cams[2].name = "side cam \"B\""  # needs a quoted table name and escapes
+    cams[1].fisheye = True
+    p = tmp_path / "calibration.toml"
+    write_calibration(p, cams, metadata={"adjusted": False, "error": 0.25, "note": "tab\there"})
+    back = read_calibration(p)
+    assert back == cams
+    assert "[metadata]" in p.read_text()
+    assert not [f for f in tmp_path.iterdir() if f.name != "calibration.toml"]  # atomic: no temp left
+
+
+def test_calibration_any_table_name(tmp_path):
+    p = tmp_path / "calibration.toml"
+    p.write_text(
+        '[int_cam01_img]\nname = "cam01"\nsize = [ 1920.0, 1080.0]\n'
+        "matrix = [ [ 1500.0, 0.0, 960.0], [ 0.0, 1500.0, 540.0], [ 0.0, 0.0, 1.0]]\n"
+        "distortions = [ 0.0, 0.0, 0.0, 0.0]\nrotation = [ 0.0, 0.0, 0.0]\ntranslation = [ 0, 0, 2]\nfisheye = false\n\n"
+        "[metadata]\nadjusted = false\nerror = 0.0\n"
+    )
+    (cam,) = read_calibration(p)
+    assert cam.name == "cam01" and cam.size == (1920.0, 1080.0) and cam.translation == [0.0, 0.0, 2.0]
+
+
+VALID_CALIB = """[cam1]
+name = "cam1"
+size = [640.0, 480.0]
+matrix = [[584.2, 0.0, 332.1], [0.0, 583.3, 228.6], [0.0, 0.0, 1.0]]
+distortions = [-0.317, 0.139, 0.0, 0.0]
+rotation = [-1.721, 1.302, 0.290]
+translation = [0.206, -0.197, 4.525]
+fisheye = false
+
+[cam2]
+name = "cam2"
+size = [640.0, 480.0]
+matrix = [[645.7, 0.0, 320.0], [0.0, 646.4, 261.1], [0.0, 0.0, 1.0]]
+distortions = [-0.324, 0.161, 0.0, 0.0]
+rotation = [-0.699, -2.017, 0.349]
+translation = [0.542, -0.755, 4.033]
+fisheye = false
+
+[metadata]
+adjusted = false
+"""
+
+
+@pytest.mark.parametrize(
+    "old, new, match",
+    [
+        ("[0.0, 646.4, 261.1], ", "", r"camera \[cam2\] key 'matrix' must be 3x3"),
+        ("distortions = [-0.324, 0.161, 0.0, 0.0]", "distortions = [1.0]", r"camera \[cam2\] key 'distortions' must have 4 or 5 values, got 1"),
+        ("rotation = [-0.699, -2.017, 0.349]", "rotation = [1.0, 2.0]", r"camera \[cam2\] key 'rotation' must have 3 values"),
+        ("translation = [0.542, -0.755, 4.033]", "", r"camera \[cam2\]: missing key 'translation'"),
+        ("translation = [0.542, -0.755, 4.033]", "translation = [0.542, nan, 4.033]", r"camera \[cam2\] key 'translation'\[1\] is not finite"),
+        ("[645.7, 0.0, 320.0]", "[645.7, 0.0, inf]", r"camera \[cam2\] key 'matrix'\[0\]\[2\] is not finite"),
+        ("[645.7, 0.0, 320.0]", "[-645.7, 0.0, 320.0]", r"camera \[cam2\] key 'matrix': focal lengths must be positive"),
+        ('size = [640.0, 480.0]\nmatrix = [[645.7', 'size = [640.0, 0.0]\nmatrix = [[645.7', r"camera \[cam2\] key 'size' must be positive"),
+        ('size = [640.0, 480.0]\nmatrix = [[645.7', 'size = [640.0, "x"]\nmatrix = [[645.7', r"camera \[cam2\] key 'size'\[1\] must be a number"),
+        ('name = "cam2"', 'name = "cam1"', r"camera \[cam2\]: duplicate camera name 'cam1'"),
+        ("fisheye = false\n\n[metadata]", 'fisheye = "no"\n\n[metadata]', r"camera \[cam2\] key 'fisheye' must be true or false"),
+        ("[cam1]", "[cam1", r"not valid TOML"),
+    ],
+)
+def test_calibration_errors(tmp_path, old, new, match):
+    assert old in VALID_CALIB
+    p = tmp_path / "calibration.toml"
+    p.write_text(VALID_CALIB.replace(old, new, 1))
+    with pytest.raises(CaptureError, match=r"calibration\.toml: .*" + match) as e:
+        read_calibration(p)
+    assert e.value.path == p
+
+
+def test_calibration_missing_and_empty(tmp_path):
+    with pytest.raises(CaptureError, match=r"calibration\.toml: file not found"):
+        read_calibration(tmp_path / "calibration.toml")
+    p = tmp_path / "calibration.toml"
+    p.write_text("[metadata]\nadjusted = false\n")
+    with pytest.raises(CaptureError, match=r"calibration\.toml: no cameras"):
+        read_calibration(p)
+    p.write_bytes(b"\xff\xfe[cam1]")
+    with pytest.raises(CaptureError, match=r"calibration\.toml: not UTF-8"):
+        read_calibration(p)
+
+
+def _calib_parses_or_capture_error(data: bytes) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "calibration.toml"
+        p.write_bytes(data)
+        try:
+            cams = read_calibration(p)
+        except CaptureError as e:
+            assert str(e).startswith(str(p))
+        else:
+            assert cams and all(len(c.matrix) == 3 and math.isfinite(c.matrix[0][0]) for c in cams)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=300))
+def test_calibration_fuzz_bytes(data):
+    _calib_parses_or_capture_error(data)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.floats(0, 1), st.integers(0, 2), st.sampled_from(
+    ["", "[", "]", ",", "=", "0", "-1", "nan", "1e400", "99999999999999999999999", '"', "\n", "[x]", "true", "{a=1}", "[[1]]"]
+)), min_size=1, max_size=5))
+def test_calibration_fuzz_mutated(edits):
+    data = VALID_CALIB
+    for pos, op, tok in edits:
+        i = int(pos * len(data))
+        if op == 0:
+            data = data[:i] + tok + data[i:]
+        elif op == 1:
+            data = data[:i] + data[i + 1 + len(tok):]
+        else:
+            data = data[:i] + tok + data[i + len(tok):]
+    _calib_parses_or_capture_error(data.encode())
+
+
+# ----------------------------------------------------------------------------- scene
+def test_scene_round_trip(tmp_path):
+    p = tmp_path / "scene.toml"
+    assert read_scene(p) == Scene()  # no file: defaults
+    s = Scene(
+        fps=29.97,
+        subject_height=1.72,
+        obstacles=[Obstacle((1.0, 0.5, 0.9), (0.6, 1.2, 1.8), 0.3), Obstacle((0.0, 0.0, 0.5), (1.0, 1.0, 1.0))],
+        occlusions=[Occlusion(120, 150)],
+        extra={"generator": {"seed": 3, "name": "walk"}, "notes": "x", "subject": {"mass": 70.0}},
+    )
+    write_scene(p, s)
+    back = read_scene(p, n_frames=300)
+    assert back == s
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("fps = 0\n", "fps must be positive"),
+        ("fps = nan\n", "fps is not finite"),
+        ("fps = 'x'\n", "fps must be a number"),
+        ("[subject]\nheight = -1.0\n", r"\[subject\] height must be positive"),
+        ("[[obstacles]]\ncenter = [0, 0, 0]\nsize = [1, 0, 1]\n", "obstacle 1 key 'size' must be positive"),
+        ("[[obstacles]]\ncenter = [0, 0]\nsize = [1, 1, 1]\n", "obstacle 1 key 'center' must be an array of 3"),
+        ("[[obstacles]]\nsize = [1, 1, 1]\n", "obstacle 1: missing key 'center'"),
+        ("[[occlusions]]\nstart = 5\nend = 5\n", "occlusion 1: needs 0 <= start < end"),
+        ("[[occlusions]]\nstart = 5\nend = 500\n", "occlusion 1: end=500 is past the capture's 300 frames"),
+        ("fps = 30\nfps = 31\n", "not valid TOML"),
+    ],
+)
+def test_scene_errors(tmp_path, text, match):
+    p = tmp_path / "scene.toml"
+    p.write_text(text)
+    with pytest.raises(CaptureError, match=r"scene\.toml: " + match):
+        read_scene(p, n_frames=300)
+
+
+# ----------------------------------------------------------------------------- sequenceB_1
+def test_sequence_b_loads(shared_data):
+    cap = load_capture(shared_data / "sequenceB_1")
+    assert cap.camera_names == ["cam1", "cam2", "cam3", "cam4"]
+    assert cap.n_frames == 1 and cap.image_size == (640, 480) and cap.source == "images"
+    assert cap.has_masks and not cap.has_background and cap.ground_truth is None and cap.fps == 30.0
+    img = cap.frame(0)
+    assert img.shape == (4, 3, 480, 640) and img.dtype == torch.float32
+    assert 0.0 <= img.min() and img.max() <= 1.0
+    assert torch.equal(img[:, 0], img[:, 1])  # grey PNGs as 3 equal channels
+    grey = cap.frame(0, mode="grey")
+    assert grey.shape == (4, 1, 480, 640) and torch.equal(grey[:, 0], img[:, 0])
+    m = cap.mask(0)
+    assert m.shape == (4, 1, 480, 640) and set(m.unique().tolist()) == {0.0, 1.0}
+    batches = list(cap.frames())
+    assert len(batches) == 1 and batches[0].index == 0
+    assert torch.equal(batches[0].images, img) and torch.equal(batches[0].masks, m)
+    cap.close()
+
+
+def test_sequence_b_torso_projects_into_masks(shared_data):
+    cap = load_capture(shared_data / "sequenceB_1")
+    uv, depth = cap.cameras().project(torch.tensor([0.1347, 0.9401, 0.8673]))
+    m = cap.mask(0)
+    assert (depth > 0).all()
+    for v in range(4):
+        u, w = uv[v].round().long().tolist()
+        assert 0 <= u < 640 and 0 <= w < 480
+        assert m[v, 0, w, u] == 1.0, f"camera {cap.camera_names[v]}: ({u}, {w}) not in the mask"
+
+
+# ----------------------------------------------------------------------------- writing and reading back
+def tiny_data(seed=0):
+    rng = np.random.default_rng(seed)
+    images = rng.integers(0, 256, (F, V, H, W, 3), dtype=np.uint8)
+    masks = (rng.random((F, V, H, W)) > 0.5).astype(np.uint8) * 255
+    bg = rng.integers(0, 256, (V, H, W), dtype=np.uint8)  # grey background
+    xyz = rng.normal(size=(F, 2, 3))
+    xyz[1, 0] = np.nan
+    gt = Trc(["Pelvis", "Head"], xyz, 30.0)
+    return images, masks, bg, gt
+
+
+def write_tiny(root: Path, seed=0):
+    images, masks, bg, gt = tiny_data(seed)
+    scene = Scene(fps=25.0, subject_height=1.8, occlusions=[Occlusion(1, 3)])
+    with CaptureWriter(root, make_calibs(), scene) as w:
+        for i in range(F):
+            w.write_frame(i, images[i], masks[i])
+        w.write_background(bg)
+        w.write_ground_truth(gt)
+    return images, masks, bg, gt
+
+
+def to_uint8(t: torch.Tensor) -> np.ndarray:
+    return (t * 255).round().to(torch.uint8).numpy()
+
+
+def test_write_and_read_back(tmp_path):
+    root = tmp_path / "cap"
+    images, masks, bg, gt = write_tiny(root)
+    assert (root / "images" / "cam2" / "000002.png").is_file() and (root / "masks" / "cam1" / "000000.png").is_file()
+    cap = load_capture(root)
+    assert cap.n_frames == F and cap.image_size == (W, H) and cap.camera_names == ["cam1", "cam2"]
+    assert cap.has_masks and cap.has_background and cap.fps == 25.0 and cap.scene.subject_height == 1.8
+    assert cap.calibrations == make_calibs()
+    for i in range(F):
+        img = cap.frame(i)
+        assert img.shape == (V, 3, H, W)
+        np.testing.assert_array_equal(to_uint8(img).transpose(0, 2, 3, 1), images[i])
+        np.testing.assert_array_equal(cap.mask(i)[:, 0].numpy(), masks[i] / 255)
+    got = list(cap.frames())
+    assert [b.index for b in got] == list(range(F))
+    for b in got:
+        assert isinstance(b, FrameBatch)
+        np.testing.assert_array_equal(to_uint8(b.images).transpose(0, 2, 3, 1), images[b.index])
+        np.testing.assert_array_equal(b.masks[:, 0].numpy(), masks[b.index] / 255)
+    assert [b.index for b in cap.frames(1, None, 2, masks=False)] == [1]
+    assert all(b.masks is None for b in cap.frames(masks=False))
+    grey = cap.frame(1, mode="grey")
+    ref = images[1].astype(np.float64) @ np.array([0.299, 0.587, 0.114]) / 255
+    np.testing.assert_allclose(grey[:, 0].numpy(), ref, atol=1e-5)
+    back = cap.background()
+    assert back.shape == (V, 3, H, W)
+    np.testing.assert_array_equal(to_uint8(back[:, 0]), bg)
+    assert cap.background(mode="grey").shape == (V, 1, H, W)
+    g = cap.ground_truth
+    assert g.names == gt.names and np.array_equal(g.xyz, gt.xyz, equal_nan=True)
+    cams = cap.cameras(dtype=torch.float64)
+    assert cams.names == ("cam1", "cam2") and cams.size.tolist() == [[W, H]] * 2
+    with pytest.raises(IndexError):
+        cap.frame(F)
+    cap.close()
+
+
+def test_frames_stream_stops_early_and_restarts(tmp_path):
+    root = tmp_path / "cap"
+    images, *_ = write_tiny(root)
+    with load_capture(root) as cap:
+        it = cap.frames()
+        first = next(it)
+        it.close()  # abandoned: pending decodes are cancelled
+        assert first.index == 0
+        assert [b.index for b in cap.frames(start=-2)] == [1, 2]
+
+
+def test_writer_checks(tmp_path):
+    w = CaptureWriter(tmp_path / "c", make_calibs())
+    with pytest.raises(ValueError, match="expected 2 cameras"):
+        w.write_frame(0, np.zeros((1, H, W), np.uint8))
+    with pytest.raises(ValueError, match="16x12"):
+        w.write_frame(0, np.zeros((V, 12, 16), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        w.write_frame(0, np.zeros((V, H, W), np.float32))
+    w.write_frame(0, np.zeros((V, H, W), np.uint8))
+    w.write_frame(2, np.zeros((V, H, W), np.uint8))
+    with pytest.raises(CaptureError, match="frame 1 is missing"):
+        w.close()
+
+
+# ----------------------------------------------------------------------------- videos
+def write_video(path: Path, frames: np.ndarray, codec: str) -> None:
+    import av
+
+    with av.open(str(path), "w") as c:
+        s = c.add_stream(codec, rate=30)
+        s.width, s.height = frames.shape[2], frames.shape[1]
+        s.pix_fmt = {"libx264rgb": "rgb24", "ffv1": "bgr0"}.get(codec, "yuv444p")
+        if "264" in codec:
+            s.options = {"qp": "0", "preset": "ultrafast"}
+        for a in frames:
+            for pk in s.encode(av.VideoFrame.from_ndarray(a, format="rgb24")):
+                c.mux(pk)
+        for pk in s.encode():
+            c.mux(pk)
+
+
+def _codec(name: str) -> str:
+    import av
+
+    if name in av.codecs_available:
+        return name
+    if name == "libx264rgb" and "libx264" in av.codecs_available:
+        return "libx264"
+    pytest.skip(f"no {name} encoder")
+
+
+@pytest.mark.parametrize("codec, ext", [("libx264rgb", ".mp4"), ("ffv1", ".mkv")])
+def test_video_capture(tmp_path, codec, ext, monkeypatch):
+    import av
+
+    codec = _codec(codec)
+    tol = 0 if codec in ("libx264rgb", "ffv1") else 3
+    n = 40
+    rng = np.random.default_rng(1)
+    base = rng.integers(0, 256, (V, 1, H, W, 3), dtype=np.uint8)
+    frames = ((base.astype(np.int32) + 5 * np.arange(n)[None, :, None, None, None]) % 256).astype(np.uint8)
+    root = tmp_path / "vid"
+    (root / "videos").mkdir(parents=True)
+    write_calibration(root / "calibration.toml", make_calibs())
+    for v in range(V):
+        write_video(root / "videos" / f"cam{v + 1}{ext}", frames[v], codec)
+    cap = load_capture(root)
+    assert cap.source == "videos" and cap.n_frames == n and not cap.has_masks
+
+    opened = []
+    real_open = av.open
+    monkeypatch.setattr(av, "open", lambda *a, **k: opened.append(a[0]) or real_open(*a, **k))
+    seq = []
+    for b in cap.frames():
+        assert b.images.shape == (V, 3, H, W) and b.masks is None
+        seq.append(to_uint8(b.images))
+    assert len(seq) == n
+    assert len(opened) <= V  # one container per camera for sequential streaming
+    for i in (0, 17, n - 1):
+        diff = np.abs(seq[i].transpose(0, 2, 3, 1).astype(int) - frames[:, i])
+        assert diff.max() <= tol
+    # random access (seeking back and forth) gives the same frames
+    for i in (n - 1, 3, 30, 0, 29, 31):
+        np.testing.assert_array_equal(to_uint8(cap.frame(i)), seq[i])
+    cap.close()
+
+
+def test_images_win_over_videos(tmp_path):
+    root = tmp_path / "cap"
+    write_tiny(root)
+    (root / "videos").mkdir()
+    (root / "videos" / "cam1.mp4").write_bytes(b"not a video")
+    assert load_capture(root).source == "images"
+
+
+def test_video_errors(tmp_path):
+    root = tmp_path / "vid"
+    (root / "videos").mkdir(parents=True)
+    write_calibration(root / "calibration.toml", make_calibs())
+    codec = _codec("libx264rgb")
+    write_video(root / "videos" / "cam1.mp4", np.zeros((4, H, W, 3), np.uint8), codec)
+    with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: missing video for camera 'cam2'"):
+        load_capture(root)
+    write_video(root / "videos" / "cam2.mp4", np.zeros((5, H, W, 3), np.uint8), codec)
+    with pytest.raises(CaptureError, match=r"videos: cameras have different frame counts: cam1 has 4, cam2 has 5"):
+        load_capture(root)
+    (root / "videos" / "cam2.mp4").write_bytes(b"garbage" * 100)
+    with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: cannot read the video"):
+        load_capture(root)
+    write_video(root / "videos" / "cam2.mp4", np.zeros((4, 2 * H, 2 * W, 3), np.uint8), codec)
+    with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: video is 64x48 but calibration.toml says 32x24"):
+        load_capture(root)
+
+
+# ----------------------------------------------------------------------------- malformed folders
+@pytest.fixture
+def tiny(tmp_path) -> Path:
+    root = tmp_path / "cap"
+    write_tiny(root)
+    return root
+
+
+def _png(path: Path, w: int, h: int) -> None:
+    Image.fromarray(np.zeros((h, w), np.uint8)).save(path)
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+MALFORMED = {
+    "no folder": (lambda r: shutil.rmtree(r), r"cap: not a capture folder"),
+    "no calibration": (lambda r: (r / "calibration.toml").unlink(), r"calibration\.toml: missing"),
+    "bad calibration": (
+        lambda r: (r / "calibration.toml").write_text((r / "calibration.toml").read_text().replace("rotation", "rotashun", 1)),
+        r"calibration\.toml: camera \[cam1\]: missing key 'rotation'",
+    ),
+    "different sizes": (
+        lambda r: (r / "calibration.toml").write_text((r / "calibration.toml").read_text().replace("[32.0, 24.0]", "[64.0, 48.0]", 1)),
+        r"calibration\.toml: camera 'cam2' is 32x24 but 'cam1' is 64x48",
+    ),
+    "no images": (lambda r: shutil.rmtree(r / "images"), r"cap: no images/ or videos/ folder"),
+    "empty images": (
+        lambda r: [shutil.rmtree(d) for d in (r / "images").iterdir()],
+        r"images: empty images/ folder",
+    ),
+    "missing camera folder": (lambda r: shutil.rmtree(r / "images" / "cam2"), r"images/cam2: missing image folder for camera 'cam2'"),
+    "empty camera folder": (
+        lambda r: [f.unlink() for f in (r / "images" / "cam2").iterdir()],
+        r"images/cam2: empty camera folder",
+    ),
+    "frame counts differ": (
+        lambda r: (r / "images" / "cam2" / "000002.png").unlink(),
+        r"images: cameras have different frame counts: cam1 has 3, cam2 has 2",
+    ),
+    "not contiguous": (
+        lambda r: (r / "images" / "cam1" / "000001.png").rename(r / "images" / "cam1" / "000007.png"),
+        r"images/cam1: frame numbering is not contiguous: 000001\.png is missing",
+    ),
+    "not from 0": (
+        lambda r: (r / "images" / "cam1" / "000000.png").rename(r / "images" / "cam1" / "000003.png"),
+        r"images/cam1: frame numbering must start at 0",
+    ),
+    "masks count": (
+        lambda r: (r / "masks" / "cam1" / "000002.png").unlink(),
+        r"masks/cam1: has 2 masks but the capture has 3 frames",
+    ),
+    "masks camera missing": (lambda r: shutil.rmtree(r / "masks" / "cam2"), r"masks/cam2: missing mask folder for camera 'cam2'"),
+    "background missing": (
+        lambda r: (r / "background" / "cam2.png").unlink(),
+        r"background/cam2\.png: missing background image for camera 'cam2'",
+    ),
+    "image size": (
+        lambda r: _png(r / "images" / "cam2" / "000000.png", 16, 12),
+        r"images/cam2/000000\.png: image of camera 'cam2' is 16x12 but calibration\.toml says 32x24",
+    ),
+    "mask size": (
+        lambda r: _png(r / "masks" / "cam1" / "000000.png", 16, 12),
+        r"masks/cam1/000000\.png: mask of camera 'cam1' is 16x12",
+    ),
+    "background size": (
+        lambda r: _png(r / "background" / "cam1.png", 16, 12),
+        r"background/cam1\.png: background of camera 'cam1' is 16x12",
+    ),
+    "truncated png": (
+        lambda r: _truncate(r / "images" / "cam1" / "000000.png"),
+        r"images/cam1/000000\.png: cannot read the image of camera 'cam1'",
+    ),
+    "not a png": (
+        lambda r: (r / "masks" / "cam2" / "000000.png").write_bytes(b"hello"),
+        r"masks/cam2/000000\.png: cannot read the mask",
+    ),
+    "scene": (lambda r: (r / "scene.toml").write_text("fps = -3.0\n"), r"scene\.toml: fps must be positive"),
+    "scene occlusion": (
+        lambda r: (r / "scene.toml").write_text("[[occlusions]]\nstart = 1\nend = 4\n"),
+        r"scene\.toml: occlusion 1: end=4 is past the capture's 3 frames",
+    ),
+    "ground truth too long": (
+        lambda r: __import__("mocap_torch.capture", fromlist=["write_trc"]).write_trc(
+            r / "ground_truth.trc", Trc(["Pelvis"], np.zeros((4, 1, 3)), 30.0)
+        ),
+        r"ground_truth\.trc: has 4 frames but the capture has 3",
+    ),
+    "ground truth broken": (
+        lambda r: (r / "ground_truth.trc").write_text("PathFileType\t4\nDataRate\nx\n"),
+        r"ground_truth\.trc: line 3: header DataRate",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_malformed(tiny, case):
+    breaks, match = MALFORMED[case]
+    breaks(tiny)
+    with pytest.raises(CaptureError, match=match) as e:
+        load_capture(tiny)
+    assert str(e.value).startswith(str(e.value.path)) and "\n" not in str(e.value)
+
+
+def test_bad_later_frame(tiny):
+    _truncate(tiny / "images" / "cam2" / "000002.png")
+    (tiny / "masks" / "cam1" / "000001.png").write_bytes(b"")
+    cap = load_capture(tiny)  # only the first frame of each camera is checked at load
+    cap.frame(1)
+    with pytest.raises(CaptureError, match=r"images/cam2/000002\.png: cannot read the image"):
+        cap.frame(2)
+    with pytest.raises(CaptureError, match=r"masks/cam1/000001\.png: cannot read the mask"):
+        cap.mask(1)
+    it = cap.frames(masks=False)
+    assert next(it).index == 0 and next(it).index == 1
+    with pytest.raises(CaptureError, match=r"000002\.png"):
+        next(it)
+    cap.close()
+
+
+def test_validate_images_off(tiny):
+    _png(tiny / "images" / "cam1" / "000000.png", 16, 12)
+    cap = load_capture(tiny, validate_images=False)
+    with pytest.raises(CaptureError, match=r"images/cam1/000000\.png: .* is 16x12"):
+        cap.frame(0)
