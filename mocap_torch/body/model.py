@@ -284,6 +284,25 @@ class BodyModel:
         """Poses ``(..., D)`` clamped into the joint limits."""
         return torch.maximum(torch.minimum(q, self.upper), self.lower)
 
+    def turned_around(self, q: torch.Tensor) -> torch.Tensor:
+        """Poses ``(..., D)`` turned by 180 degrees about the vertical through the pelvis.
+
+        Left and right limbs swap and hip flexion changes sign, so the legs
+        stay roughly where they were in the world; used when the orientation
+        pseudo-observation says the subject faces the wrong way.
+        """
+        out = q.clone()
+        out[..., self.heading_dof] = q[..., self.heading_dof] + math.pi
+        names = self.dof_names
+        for i, n in enumerate(names):
+            if n.startswith("l") and "r" + n[1:] in names:
+                j = names.index("r" + n[1:])
+                out[..., i], out[..., j] = q[..., j], q[..., i]
+        for i, n in enumerate(names):
+            if n.endswith("hip_flex"):
+                out[..., i] = -out[..., i]
+        return self.clamp(out)
+
     def max_step(self, fps: float) -> torch.Tensor:
         """Largest change of each degree of freedom in one frame ``(D,)``: its speed / fps."""
         return self.speed / fps

@@ -114,22 +114,17 @@ def signed_distance(proj: ProjectedParts, pixels: torch.Tensor) -> torch.Tensor:
     return torch.where(invalid, torch.full_like(sd, 1e4), sd)
 
 
-def _union(per_part: torch.Tensor) -> torch.Tensor:
-    """Soft union over the part axis (dim 2): ``1 - prod(1 - s)``."""
-    return 1.0 - torch.prod(1.0 - per_part, dim=2)
-
-
 def soft_silhouette(
-    proj: ProjectedParts, height: int, width: int, sigma: float = 0.7, per_part: bool = False
+    proj: ProjectedParts, height: int, width: int, sigma: float = 0.5, per_part: bool = False
 ) -> torch.Tensor:
-    """Soft silhouettes: ``sigmoid(-sd / sigma)``.
+    """Soft silhouettes: ``sigmoid(-sd / sigma)``; the union takes the nearest part's distance.
 
     Returns:
         ``(P, V, H, W)`` (the union of the parts), or ``(P, V, L, H, W)`` with ``per_part``.
     """
     grid = pixel_grid(height, width, dtype=proj.ends.dtype, device=proj.ends.device)
-    s = torch.sigmoid(-signed_distance(proj, grid) / sigma)
-    return s if per_part else _union(s)
+    sd = signed_distance(proj, grid)
+    return torch.sigmoid(-(sd if per_part else sd.min(2).values) / sigma)
 
 
 def hard_silhouette(proj: ProjectedParts, height: int, width: int, per_part: bool = False) -> torch.Tensor:
@@ -140,7 +135,7 @@ def hard_silhouette(proj: ProjectedParts, height: int, width: int, per_part: boo
     return inside if per_part else inside.any(2)
 
 
-def soft_outline(proj: ProjectedParts, height: int, width: int, sigma: float = 0.7, per_part: bool = False) -> torch.Tensor:
+def soft_outline(proj: ProjectedParts, height: int, width: int, sigma: float = 0.5, per_part: bool = False) -> torch.Tensor:
     """Soft outlines: ``4 s (1 - s)`` of the soft silhouette, peaking on the boundary.
 
     Returns ``(P, V, H, W)``, or ``(P, V, L, H, W)`` with ``per_part`` (each part's own outline).

@@ -1,0 +1,2 @@
+name: paper8
+height: null

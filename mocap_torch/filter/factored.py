@@ -1,0 +1,333 @@
+"""The factored particle filter over the body's kinematic tree, and its initialisation.
+
+Each frame walks the factor tree of the body model (torso first, then its
+children, in tree order). For each factor it diffuses only that factor's
+degrees of freedom (static or adaptive diffusion), clamps every particle into
+the joint limits and weights the particles with the partial-body likelihood:
+the parts placed so far plus this factor's (O only for the torso). The
+frame's estimate comes from the final particles: their weighted mean or the
+best one.
+
+The model side (body, likelihood) is kept apart from this algorithm: the
+filter only calls ``likelihood(q, maps, parts=..., displacement=...,
+use_orientation=...)`` and the body's ``factors``, ``clamp`` and
+``max_step``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from ..body import BodyModel
+from ..scores import FrameMaps, Likelihood
+from .resampling import Weights
+
+__all__ = ["FactoredFilter", "FrameResult", "initialise_pose", "floor_bounds"]
+
+
+@dataclass
+class FrameResult:
+    """What one filter step returns.
+
+    Attributes:
+        pose: the estimate ``(D,)``.
+        fit: intersection over union of the estimate's projection and the
+            silhouettes, averaged over the cameras that see the subject (0..1).
+        ess: effective sample size of the final weights.
+        reinitialised: the subject was searched for anew this frame.
+        turned: the particles were turned around (front/back confusion).
+        seen: the number of cameras with a usable silhouette.
+        timings: seconds spent per stage this frame.
+    """
+
+    pose: torch.Tensor
+    fit: float
+    ess: float
+    reinitialised: bool = False
+    turned: bool = False
+    seen: int = 0
+    timings: dict = field(default_factory=dict)
+
+
+def _circular_mean(angles: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    return torch.atan2((w * torch.sin(angles)).sum(), (w * torch.cos(angles)).sum())
+
+
+def floor_bounds(cameras, margin: float = 0.3) -> tuple[float, float, float, float]:
+    """The floor area to search for the subject: the box of the cameras' ground positions, shrunk by ``margin``.
+
+    Falls back to 3 m around the cameras' centroid when the box is degenerate.
+    """
+    c = cameras.centres[:, :2].double()
+    lo, hi = c.min(0).values + margin, c.max(0).values - margin
+    if bool(((hi - lo) < 0.5).any()):
+        mid = c.mean(0)
+        lo, hi = mid - 3.0, mid + 3.0
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+@torch.no_grad()
+def initialise_pose(
+    body: BodyModel,
+    likelihood: Likelihood,
+    maps: FrameMaps,
+    bounds: tuple[float, float, float, float],
+    grid_step: float = 0.1,
+    headings: int = 24,
+    chunk: int = 8192,
+) -> tuple[torch.Tensor, float]:
+    """Find the subject without ground truth: ``(pose (D,), fit)``.
+
+    1. Position: standing poses on a floor grid; the point whose body column
+       best explains all cameras' silhouettes (sum over cameras of P) wins,
+       then a finer grid around it.
+    2. Heading and stance: headings all around times a few leg
+       configurations, scored with the full likelihood's P and C.
+    """
+    dev, dt = maps.silhouette.device, maps.silhouette.dtype
+    x0, x1, y0, y1 = bounds
+
+    def p_score(q):
+        out = []
+        for i in range(0, q.shape[0], chunk):
+            out.append(_raw_pixel(likelihood, q[i : i + chunk], maps).sum(1))
+        return torch.cat(out)
+
+    def grid(xa, xb, ya, yb, step):
+        xs = torch.arange(xa, xb + 1e-9, step, dtype=dt, device=dev)
+        ys = torch.arange(ya, yb + 1e-9, step, dtype=dt, device=dev)
+        X, Y = torch.meshgrid(xs, ys, indexing="ij")
+        return X.reshape(-1), Y.reshape(-1)
+
+    X, Y = grid(x0, x1, y0, y1, grid_step)
+    q = body.zero_pose(X.numel()).to(dt)
+    tx, ty, tz = body.position_dofs
+    q[:, tx], q[:, ty] = X, Y
+    s = p_score(q)
+    best = int(s.argmax())
+    bx, by = float(X[best]), float(Y[best])
+    X, Y = grid(bx - grid_step, bx + grid_step, by - grid_step, by + grid_step, grid_step / 4)
+    q = body.zero_pose(X.numel()).to(dt)
+    q[:, tx], q[:, ty] = X, Y
+    s = p_score(q)
+    best = int(s.argmax())
+    bx, by = float(X[best]), float(Y[best])
+
+    # heading x stance x height
+    stances = _stances(body)
+    hs = torch.arange(headings, dtype=dt, device=dev) * (2 * math.pi / headings) - math.pi
+    heights = torch.tensor([0.92, 0.96, 1.0], dtype=dt, device=dev) * body.standing_height
+    n = hs.numel() * stances.shape[0] * heights.numel()
+    q = body.zero_pose(n).to(dt)
+    H, S, Z = torch.meshgrid(torch.arange(hs.numel()), torch.arange(stances.shape[0]), torch.arange(heights.numel()), indexing="ij")
+    q += stances[S.reshape(-1)]
+    q[:, body.heading_dof] = hs[H.reshape(-1)]
+    q[:, tz] = heights[Z.reshape(-1)]
+    q[:, tx], q[:, ty] = bx, by
+    q = body.clamp(q)
+    scores = likelihood.scores(q, maps, use_orientation=False)
+    total = torch.zeros(n, dtype=dt, device=dev)
+    for name, v in scores.items():
+        v = v if v.ndim == 2 else v[:, None]
+        # rank-free combination: scores standardised over the candidates, per camera
+        z = (v - v.mean(0)) / v.std(0).clamp_min(1e-6)
+        total = total + z.sum(1)
+    best = int(total.argmax())
+    pose = q[best]
+    fit = float(_fit(likelihood, pose[None], maps))
+    return pose, fit
+
+
+def _stances(body: BodyModel) -> torch.Tensor:
+    """A few leg configurations ``(S, D)`` added to the zero pose: standing, left or right leg forward."""
+    names = body.dof_names
+    out = [torch.zeros(body.D)]
+    for sign in (1.0, -1.0):
+        d = torch.zeros(body.D)
+        if "lhip_flex" in names:
+            d[names.index("lhip_flex")] = 0.35 * sign
+            d[names.index("rhip_flex")] = -0.35 * sign
+        if "lknee" in names and "rknee" in names:
+            d[names.index("lknee" if sign < 0 else "rknee")] = 0.3
+        out.append(d)
+    return torch.stack(out).to(dtype=body.dtype, device=body.device)
+
+
+def _raw_pixel(likelihood: Likelihood, q: torch.Tensor, maps: FrameMaps, iou: bool = False) -> torch.Tensor:
+    """The P score ``(P, V)`` of whole-body poses, whatever the selected scores (or, with ``iou``, I / (I + N))."""
+    from ..render.raster import project_parts, sample_points
+    from ..scores.functional import lookup
+
+    kin = likelihood.body(q)
+    proj = project_parts(kin.axes, kin.radii, maps.cameras)
+    sp = sample_points(proj, likelihood.n_along, likelihood.n_across, likelihood.n_outline)
+    sil = lookup(maps.silhouette, sp.inner, 0.0)
+    I = (sil * sp.area).sum((2, 3))
+    N = (sp.area.sum((2, 3)) + maps.silhouette_area - 2.0 * I).clamp_min(0.0)
+    p = I / (I + N + 1.0) if iou else I / (N + 1.0)
+    if maps.camera_weight is not None:
+        p = p * maps.camera_weight
+    return p
+
+
+def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
+    ok = maps.silhouette_area > min_area
+    if maps.camera_weight is not None:
+        ok = ok & (maps.camera_weight > 0)
+    return ok
+
+
+def _fit(likelihood: Likelihood, q: torch.Tensor, maps: FrameMaps, min_area: float = 20.0) -> float:
+    """Intersection over union of the model and the silhouettes, averaged over the cameras that see the subject."""
+    p = _raw_pixel(likelihood, q, maps, iou=True)[0]
+    ok = _seen(maps, min_area)
+    return float(p[ok].mean()) if bool(ok.any()) else 0.0
+
+
+class FactoredFilter:
+    """Factored particle filter with a named diffusion strategy.
+
+    Args:
+        body: the body model (factor tree, limits, speeds).
+        likelihood: the fused likelihood.
+        diffusion: an :class:`~mocap_torch.filter.diffusion.AdaptiveDiffusion` or
+            :class:`~mocap_torch.filter.diffusion.StaticDiffusion`.
+        fps: the capture's frame rate (max steps are speeds / fps).
+        estimate: ``"mean"`` (weighted mean, circular for the heading) or ``"best"``.
+        orientation_lag: m, frames between the outputs whose displacement feeds O.
+        predict: ``"none"`` (random walk, as the paper) or ``"velocity"`` (the
+            torso moves on by its recent velocity before diffusion).
+        turn_speed: with O selected, a subject moving faster than this (m/s)
+            while facing more than 120 degrees away from the direction of travel
+            is turned around (front/back confusion).
+        lost_fit: below this fit for ``lost_frames`` frames, with at least two
+            cameras seeing the subject, the subject is searched for anew.
+        seed: seed of the filter's own random generator.
+    """
+
+    def __init__(
+        self,
+        body: BodyModel,
+        likelihood: Likelihood,
+        diffusion,
+        fps: float,
+        estimate: str = "mean",
+        orientation_lag: int = 5,
+        predict: str = "none",
+        turn_speed: float = 0.3,
+        lost_fit: float = 0.2,
+        lost_frames: int = 10,
+        min_silhouette: float = 50.0,
+        init_grid: float = 0.1,
+        seed: int = 0,
+    ):
+        if estimate not in ("mean", "best"):
+            raise ValueError(f"estimate must be one of ['mean', 'best'], got {estimate!r}")
+        if predict not in ("none", "velocity"):
+            raise ValueError(f"predict must be one of ['none', 'velocity'], got {predict!r}")
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps}")
+        if orientation_lag < 1:
+            raise ValueError(f"orientation_lag must be >= 1, got {orientation_lag}")
+        self.body, self.likelihood, self.diffusion = body, likelihood, diffusion
+        self.fps, self.estimate, self.lag, self.predict = float(fps), estimate, int(orientation_lag), predict
+        self.turn_speed = float(turn_speed)
+        self.lost_fit, self.lost_frames, self.min_silhouette = lost_fit, lost_frames, min_silhouette
+        self.init_grid = init_grid
+        self.generator = torch.Generator(device=body.device)
+        self.generator.manual_seed(int(seed))
+        self.step_size = body.max_step(self.fps)
+        self.particles: torch.Tensor | None = None
+        self.log_w: torch.Tensor | None = None
+        self.history: list[torch.Tensor] = []  # past estimates (D,)
+        self._low_fit = 0
+
+    # ------------------------------------------------------------ state
+    def reset(self, pose: torch.Tensor) -> None:
+        """Start from ``pose (D,)``: every particle there, equal weights."""
+        n = self.diffusion.count
+        self.particles = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
+        self.log_w = torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
+
+    def displacement(self) -> torch.Tensor | None:
+        """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None."""
+        if len(self.history) <= self.lag:
+            return None
+        tx, ty, tz = self.body.position_dofs
+        a, b = self.history[-1], self.history[-1 - self.lag]
+        return torch.stack([a[tx] - b[tx], a[ty] - b[ty]])
+
+    # ------------------------------------------------------------ one frame
+    @torch.no_grad()
+    def step(self, maps: FrameMaps) -> FrameResult:
+        """Track one frame; returns its estimate."""
+        import time
+
+        timings: dict[str, float] = {}
+        seen = int(_seen(maps, self.min_silhouette).sum())
+        reinit = False
+        if self.particles is None or (self._low_fit >= self.lost_frames and seen >= 2):
+            t0 = time.perf_counter()
+            pose, _ = initialise_pose(self.body, self.likelihood, maps, floor_bounds(maps.cameras), self.init_grid)
+            self.reset(pose)
+            self.history.clear()
+            self._low_fit = 0
+            reinit = True
+            timings["init"] = time.perf_counter() - t0
+
+        q, lw = self.particles, self.log_w
+        if self.predict == "velocity" and len(self.history) >= 2:
+            tx, ty, _ = self.body.position_dofs
+            v = self.history[-1] - self.history[-2]
+            q = q.clone()
+            q[:, tx] += v[tx]
+            q[:, ty] += v[ty]
+        disp = self.displacement()
+        flipped = False
+        if disp is not None and "O" in self.likelihood.selected and self.history:
+            # the pseudo-observation's premise: people walk forwards. Facing away
+            # from a clear displacement means a front/back confusion: turn around.
+            speed = float(disp.norm()) * self.fps / self.lag
+            if speed > self.turn_speed:
+                h = self.history[-1][self.body.heading_dof]
+                travel = torch.atan2(disp[1], disp[0])
+                off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
+                if abs(float(off)) > math.radians(120):
+                    q = self.body.turned_around(q)
+                    flipped = True
+        t_diff = t_lik = 0.0
+        for i, factor in enumerate(self.body.factors):
+            for dofs in self.diffusion.stages(factor.dofs):
+                t0 = time.perf_counter()
+                q = self.body.clamp(self.diffusion(q, lw, dofs, self.step_size, self.generator))
+                t1 = time.perf_counter()
+                lw = self.likelihood(
+                    q, maps, parts=factor.cumulative_parts, displacement=disp, use_orientation=(i == 0)
+                )
+                lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
+                t_diff += t1 - t0
+                t_lik += time.perf_counter() - t1
+        self.particles, self.log_w = q, lw
+        w = Weights(lw)
+        wn = w.normalised
+        if self.estimate == "best":
+            pose = q[int(lw.argmax())].clone()
+        else:
+            pose = (wn[:, None] * q).sum(0)
+            h = self.body.heading_dof
+            pose[h] = _circular_mean(q[:, h], wn)
+            # keep the heading continuous with the particles (no wrap jump)
+            pose[h] = pose[h] + 2 * math.pi * torch.round((q[int(lw.argmax()), h] - pose[h]) / (2 * math.pi))
+        pose = self.body.clamp(pose)
+        fit = _fit(self.likelihood, pose[None], maps)
+        self._low_fit = self._low_fit + 1 if (fit < self.lost_fit and seen >= 2) else 0
+        self.history.append(pose)
+        if len(self.history) > self.lag + 2:
+            self.history.pop(0)
+        timings.update(diffusion=t_diff, likelihood=t_lik)
+        return FrameResult(
+            pose=pose, fit=fit, ess=w.ess, reinitialised=reinit, turned=flipped, seen=seen, timings=timings
+        )

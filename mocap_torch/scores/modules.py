@@ -1,0 +1,204 @@
+"""Score modules (each holds its temperature) and the likelihood that fuses a chosen subset.
+
+The likelihood is the model side of the filter: given the frame's
+observations and cameras, it maps poses ``(P, D)`` (and which parts to look
+at) to log-weight increments ``(P,)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..body import BodyModel
+from ..cameras import Cameras
+from ..render.raster import project_parts, sample_points, soft_outline, soft_silhouette
+from .functional import (
+    chamfer_score,
+    chamfer_score_dense,
+    fuse,
+    orientation_score,
+    pixel_score,
+    pixel_score_dense,
+)
+
+__all__ = ["PixelScore", "ChamferScore", "OrientationScore", "Likelihood", "parse_scores", "SCORE_NAMES", "FrameMaps"]
+
+SCORE_NAMES = ("P", "C", "O")
+
+
+def parse_scores(selection: str) -> tuple[str, ...]:
+    """``"PCO"`` -> ``("P", "C", "O")``; any non-empty subset in any order, each letter once."""
+    sel = str(selection).strip().upper()
+    if not sel or any(c not in SCORE_NAMES for c in sel) or len(set(sel)) != len(sel):
+        raise ValueError(f"scores must be a non-empty subset of P, C, O such as PCO, PC, PO, P, C; got {selection!r}")
+    return tuple(c for c in SCORE_NAMES if c in sel)
+
+
+class _Tempered(nn.Module):
+    def __init__(self, temperature: float):
+        super().__init__()
+        if not (temperature > 0 and temperature < float("inf")):
+            raise ValueError(f"temperature must be a positive finite number, got {temperature}")
+        self.temperature = float(temperature)
+
+    def extra_repr(self) -> str:
+        return f"temperature={self.temperature}"
+
+
+class PixelScore(_Tempered):
+    """P = I / (N + 1) per camera; see :func:`~mocap_torch.scores.functional.pixel_score`."""
+
+    def forward(self, samples, silhouette, silhouette_area, mode: str = "nearest") -> torch.Tensor:
+        return pixel_score(samples, silhouette, silhouette_area, mode)
+
+
+class ChamferScore(_Tempered):
+    """C = -(1/n) sum of the distance map over the model's outline; see :func:`chamfer_score`."""
+
+    def forward(self, samples, distance, outside: float, mode: str = "nearest") -> torch.Tensor:
+        return chamfer_score(samples, distance, outside, mode)
+
+
+class OrientationScore(_Tempered):
+    """O = -theta^2 |P_t - P_{t-m}|; see :func:`orientation_score`."""
+
+    def forward(self, heading, displacement) -> torch.Tensor:
+        return orientation_score(heading, displacement)
+
+
+@dataclass(frozen=True)
+class FrameMaps:
+    """What the scores read for one frame, at the processing resolution.
+
+    Attributes:
+        cameras: the cameras scaled to the maps' resolution.
+        silhouette: ``(V, 1, H, W)`` in [0, 1].
+        distance: ``(V, 1, H, W)`` distance to the nearest edge, pixels.
+        silhouette_area: ``(V,)``.
+        max_distance: the distance given to outline points off the image.
+        camera_weight: ``(V,)`` 1 for cameras that take part this frame, 0 for
+            dropped ones (their scores are flat).
+    """
+
+    cameras: Cameras
+    silhouette: torch.Tensor
+    distance: torch.Tensor
+    silhouette_area: torch.Tensor
+    max_distance: float
+    camera_weight: torch.Tensor | None = None
+
+    @classmethod
+    def from_observations(cls, obs, cameras: Cameras, camera_weight=None) -> "FrameMaps":
+        sil = obs.silhouette
+        dist = obs.distance
+        area = getattr(obs, "silhouette_area", None)
+        if area is None:
+            area = sil.sum((1, 2, 3))
+        return cls(cameras, sil, dist, area, float(dist.amax()), camera_weight)
+
+
+class Likelihood(nn.Module):
+    """The fused likelihood of poses against one frame.
+
+    Args:
+        body: the body model.
+        scores: which scores, e.g. ``"PCO"``.
+        T_P, T_C, T_O: the temperatures.
+        path: ``"samples"`` (sample points, fast) or ``"dense"`` (soft
+            rasteriser over the whole image; the reference).
+        lookup: ``"nearest"`` or ``"bilinear"`` (sample path only).
+        n_along, n_across, n_outline: sample lattice per part.
+        sigma: soft-silhouette edge width in pixels (dense path).
+    """
+
+    def __init__(
+        self,
+        body: BodyModel,
+        scores: str = "PCO",
+        T_P: float = 0.02,
+        T_C: float = 1.0,
+        T_O: float = 0.05,
+        path: str = "samples",
+        lookup: str = "nearest",
+        n_along: int = 8,
+        n_across: int = 4,
+        n_outline: int = 8,
+        sigma: float = 0.5,
+    ):
+        super().__init__()
+        self.body = body
+        self.selected = parse_scores(scores)
+        if path not in ("samples", "dense"):
+            raise ValueError(f"likelihood path must be one of ['samples', 'dense'], got {path!r}")
+        if lookup not in ("nearest", "bilinear"):
+            raise ValueError(f"lookup must be one of ['nearest', 'bilinear'], got {lookup!r}")
+        self.path, self.lookup = path, lookup
+        self.n_along, self.n_across, self.n_outline, self.sigma = n_along, n_across, n_outline, sigma
+        self.P = PixelScore(T_P)
+        self.C = ChamferScore(T_C)
+        self.O = OrientationScore(T_O)
+
+    @property
+    def temperatures(self) -> dict[str, float]:
+        return {"P": self.P.temperature, "C": self.C.temperature, "O": self.O.temperature}
+
+    def scores(
+        self,
+        q: torch.Tensor,
+        maps: FrameMaps,
+        parts=None,
+        displacement: torch.Tensor | None = None,
+        use_orientation: bool = True,
+    ) -> dict[str, torch.Tensor]:
+        """Raw scores of poses ``(P, D)``: name -> ``(P, V)`` for P and C, ``(P,)`` for O.
+
+        ``parts`` restricts P and C to a partial body (indices of parts); O
+        is computed when selected and ``use_orientation`` (the torso factor).
+        """
+        out: dict[str, torch.Tensor] = {}
+        need_image = any(s in self.selected for s in "PC")
+        if need_image:
+            kin = self.body(q)
+            axes, radii = kin.axes, kin.radii
+            if parts is not None:
+                idx = torch.as_tensor(tuple(parts), dtype=torch.long, device=axes.device)
+                axes, radii = axes[:, idx], radii[idx]
+            proj = project_parts(axes, radii, maps.cameras)
+            if self.path == "samples":
+                sp = sample_points(proj, self.n_along, self.n_across, self.n_outline)
+                if "P" in self.selected:
+                    out["P"] = self.P(sp, maps.silhouette, maps.silhouette_area, self.lookup)
+                if "C" in self.selected:
+                    out["C"] = self.C(sp, maps.distance, maps.max_distance, self.lookup)
+            else:
+                H, W = maps.silhouette.shape[-2:]
+                if "P" in self.selected:
+                    out["P"] = pixel_score_dense(soft_silhouette(proj, H, W, self.sigma), maps.silhouette)
+                if "C" in self.selected:
+                    out["C"] = chamfer_score_dense(soft_outline(proj, H, W, self.sigma), maps.distance)
+            if maps.camera_weight is not None:
+                cw = maps.camera_weight.to(q.dtype)
+                for k in ("P", "C"):
+                    if k in out:
+                        out[k] = out[k] * cw  # a dropped camera scores every particle 0: flat
+        if "O" in self.selected and use_orientation:
+            out["O"] = self.O(q[:, self.body.heading_dof], displacement)
+        return out
+
+    def forward(
+        self,
+        q: torch.Tensor,
+        maps: FrameMaps,
+        parts=None,
+        displacement: torch.Tensor | None = None,
+        use_orientation: bool = True,
+        log_weights: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Fused log-weight ``(P,)`` of poses ``(P, D)`` (plus ``log_weights`` when given)."""
+        s = self.scores(q, maps, parts, displacement, use_orientation)
+        if not s:
+            return torch.zeros(q.shape[0], dtype=q.dtype, device=q.device) if log_weights is None else log_weights
+        return fuse(s, self.temperatures, log_weights)

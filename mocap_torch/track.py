@@ -1,0 +1,339 @@
+"""``mocap-track``: a capture folder in, the 3D joint trajectory out (and its errors when there is ground truth).
+
+Run ``mocap-track`` for the embedded default scene, ``mocap-track
+capture.path=DIR`` for a capture folder; every choice is a Hydra override
+(see ``conf/track.yaml`` and :mod:`mocap_torch.config`). Into the run folder
+(``hydra.run.dir``) it writes:
+
+- ``trajectory.trc``: the tracked joints (OpenSim TRC, metres, Z up);
+- ``states.csv``: per frame the pose, fit, ESS, cameras that saw the subject,
+  and a ``flag`` (``ok``, ``weak``: the model explains the silhouettes poorly,
+  ``unseen``: fewer than two cameras saw the subject, ``reinit``: searched anew);
+- ``metrics.json`` and ``errors.csv`` when the capture has ground truth;
+- ``error_over_time.png`` (occlusion intervals shaded), ``overlays/*.png``;
+- ``run.json``: package version, git commit, seed, device, capture, timings.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import __version__
+from .errors import CaptureError
+
+log = logging.getLogger("mocap_torch.track")
+
+__all__ = ["run", "main", "resolve_capture", "git_commit"]
+
+
+def git_commit() -> str | None:
+    """The commit of the source tree this package runs from, if it is a git checkout."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if out.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=5)
+            return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return None
+
+
+def resolve_capture(cfg) -> Path:
+    """The capture folder a config names: ``capture.path``, a generated preset, or the default scene."""
+    c = cfg.capture
+    if c.path:
+        return Path(os.path.expanduser(str(c.path)))
+    from .synth import cached_scene, default_scene
+
+    if c.preset:
+        kw = {"preset": c.preset, "seed": c.scene_seed}
+        if c.scene_frames:
+            kw["frames"] = c.scene_frames
+        return Path(cached_scene(**kw))
+    return Path(default_scene())
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device=cuda was asked for but torch sees no CUDA device; use device=cpu or device=auto")
+    return torch.device(name)
+
+
+def _atomic_json(path: Path, data) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _build(cfg, capture, device):
+    from .body import load_body
+    from .filter import FactoredFilter, make_diffusion
+    from .scores import Likelihood
+
+    height = cfg.body.height if cfg.body.height is not None else capture.scene.subject_height
+    body = load_body(cfg.body.name, height=height, device=device)
+    T = cfg.temperatures
+    lk = cfg.likelihood
+    lik = Likelihood(
+        body, cfg.scores.name, T_P=T.P, T_C=T.C, T_O=T.O, path=lk.path, lookup=lk.lookup,
+        n_along=lk.n_along, n_across=lk.n_across, n_outline=lk.n_outline, sigma=lk.sigma,
+    )  # fmt: skip
+    d = cfg.diffusion
+    if d.name == "static":
+        diffusion = make_diffusion("static", survivors=d.particles // d.points, points=d.points, span=d.span)
+    else:
+        diffusion = make_diffusion("adaptive", particles=d.particles, noise=d.noise, scheme=d.scheme)
+    f = cfg.filter
+    filt = FactoredFilter(
+        body, lik, diffusion, capture.fps, estimate=f.estimate, orientation_lag=f.orientation_lag,
+        predict=f.predict, turn_speed=f.turn_speed, lost_fit=f.lost_fit, lost_frames=f.lost_frames,
+        init_grid=f.init_grid, seed=cfg.seed,
+    )  # fmt: skip
+    return body, lik, filt
+
+
+def _background(cfg, capture, device, out_dir: Path):
+    """The plate: ``background/`` if the capture has one, else estimated from the frames (and saved)."""
+    bg = capture.background(device=device)
+    if bg is not None or capture.has_masks:
+        return bg
+    from PIL import Image
+
+    from .observe import estimate_background
+
+    n = capture.n_frames
+    k = max(1, min(cfg.observe.background_samples, n))
+    idx = sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
+    bg = estimate_background(torch.stack([capture.frame(i, device=device) for i in idx]))
+    folder = out_dir / "background"
+    folder.mkdir(exist_ok=True)
+    for name, img in zip(capture.camera_names, bg):
+        arr = (img.permute(1, 2, 0).cpu().numpy() * 255).clip(0, 255).astype(np.uint8)
+        Image.fromarray(arr.squeeze(-1) if arr.shape[-1] == 1 else arr).save(folder / f"{name}.png")
+    log.info("no background plates: estimated from %d frames, saved to %s", len(idx), folder)
+    return bg
+
+
+def run(cfg, out_dir: str | Path) -> dict:
+    """Track the capture ``cfg`` names; write the outputs into ``out_dir``; return the summary dict."""
+    from tqdm import tqdm
+
+    from .capture import Trc, load_capture, write_trc
+    from .config import validate
+    from .metrics import evaluate, summarise
+    from .observe import ObservationModel
+    from .scores import FrameMaps
+
+    validate(cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    device = _device(cfg.device.name)
+    if cfg.device.threads:
+        torch.set_num_threads(int(cfg.device.threads))
+    torch.manual_seed(cfg.seed)
+    path = resolve_capture(cfg)
+    capture = load_capture(path)
+    start = int(cfg.capture.start)
+    if start >= capture.n_frames:
+        raise CaptureError(path, f"capture.start={start} but the capture has {capture.n_frames} frames")
+    stop = capture.n_frames if cfg.capture.frames is None else min(capture.n_frames, start + int(cfg.capture.frames))
+    body, lik, filt = _build(cfg, capture, device)
+    o = cfg.observe
+    obs_model = ObservationModel(
+        scale=o.scale, threshold=o.threshold, morph_kernel=o.morph_kernel, edge_method=o.edge_method,
+        edges=o.edges, distance_method=o.distance_method, max_distance=o.max_distance,
+        background=_background(cfg, capture, device, out), background_method=o.background_method,
+    ).to(device)  # fmt: skip
+    cams = capture.cameras(device=device)
+    cams_obs = None
+    truth = capture.ground_truth
+    overlay_dir = out / "overlays"
+    every = int(cfg.output.overlay_every)
+
+    poses, joints, rows = [], [], []
+    t_stage = {"observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    n = stop - start
+    bar = tqdm(total=n, desc="tracking", unit="frame", disable=not cfg.output.progress, file=sys.stderr)
+    t_begin = time.perf_counter()
+    interrupted = False
+    try:
+        for batch in capture.frames(start=start, stop=stop, device=device, masks=True):
+            t0 = time.perf_counter()
+            obs = obs_model(batch.images, batch.masks)
+            if cams_obs is None:
+                cams_obs = cams.scaled(obs.scale)
+            maps = FrameMaps.from_observations(obs, cams_obs)
+            t1 = time.perf_counter()
+            res = filt.step(maps)
+            t_stage["observations"] += t1 - t0
+            for k, v in res.timings.items():
+                t_stage[k] = t_stage.get(k, 0.0) + v
+            pose = res.pose
+            j = body.joints(pose[None])[0]
+            poses.append(pose.cpu())
+            joints.append(j.cpu())
+            flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < cfg.filter.lost_fit else "ok"))
+            rows.append((batch.index, res.fit, res.ess, res.seen, int(res.reinitialised), int(res.turned), flag))
+            if every and (len(poses) - 1) % every == 0:
+                t2 = time.perf_counter()
+                _overlay(overlay_dir, batch, cams, body, pose, truth, body.joint_names)
+                t_stage["overlays"] += time.perf_counter() - t2
+            bar.update(1)
+            el = time.perf_counter() - t_begin
+            bar.set_postfix(fps=f"{len(poses) / max(el, 1e-9):.1f}", fit=f"{res.fit:.2f}")
+    except KeyboardInterrupt:
+        interrupted = True
+        log.warning("interrupted after %d frames: writing what was tracked", len(poses))
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - t_begin
+    if not poses:
+        raise RuntimeError("no frame was tracked")
+
+    J = np.stack([j.numpy() for j in joints]).astype(np.float64)
+    Q = np.stack([p.numpy() for p in poses]).astype(np.float64)
+    F = J.shape[0]
+    fps_capture = capture.fps
+    frame_numbers = np.arange(start, start + F) + 1
+    write_trc(out / "trajectory.trc", Trc(list(body.joint_names), J, fps_capture, frame_numbers, (frame_numbers - 1) / fps_capture))
+    _write_states(out / "states.csv", body, Q, rows, fps_capture)
+    tracked_fps = F / elapsed
+    summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": interrupted}
+    metrics = None
+    if truth is not None:
+        occ = [(x.start - start, x.end - start) for x in capture.scene.occlusions if x.end > start and x.start < stop]
+        sub = truth.select(truth.names)
+        sub = Trc(sub.names, sub.xyz[start : start + F], sub.rate, sub.frame_numbers[start : start + F], sub.times[start : start + F])
+        metrics = evaluate(J, list(body.joint_names), sub, cams.to("cpu"), occ, fps_capture)
+        per_frame = metrics.pop("per_frame")
+        metrics.update(fps=tracked_fps, frames=F)
+        metrics["occlusions"] = [list(x) for x in occ]
+        _atomic_json(out / "metrics.json", metrics)
+        _write_errors(out / "errors.csv", per_frame, start)
+        if cfg.output.plots:
+            _plot_errors(out / "error_over_time.png", per_frame, occ, fps_capture)
+        summary["metrics"] = metrics
+    info = {
+        "package": "mocap_torch",
+        "version": __version__,
+        "git_commit": git_commit(),
+        "seed": int(cfg.seed),
+        "device": str(device),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "capture": str(path),
+        "frames": [start, start + F],
+        "elapsed_s": elapsed,
+        "fps": tracked_fps,
+        "stage_s": t_stage,
+        "command": sys.argv,
+        "complete": not interrupted,
+    }
+    _atomic_json(out / "run.json", info)
+    text = summarise(metrics) if metrics else f"frames: {F}  speed: {tracked_fps:.1f} frames/s (no ground truth)"
+    print(f"\nmocap-track: {path}\n{text}\nresults in {out}")
+    if interrupted:
+        print(f"interrupted: trajectory.trc holds frames {start}..{start + F - 1}; rerun with capture.start={start + F} to go on")
+    return summary
+
+
+def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:
+    from PIL import Image
+
+    from .render.draw import draw_model, mosaic
+
+    folder.mkdir(exist_ok=True)
+    t = None
+    if truth is not None and batch.index < truth.n_frames:
+        t = np.stack([truth.xyz[batch.index, truth.index(n)] if n in truth.names else np.full(3, np.nan) for n in names])
+    views = draw_model(batch.images, cams, body, pose, truth=t)
+    Image.fromarray(mosaic(views)).save(folder / f"frame_{batch.index:06d}.png")
+
+
+def _write_states(path: Path, body, Q: np.ndarray, rows, fps: float) -> None:
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frame", "time", *body.dof_names, "fit", "ess", "cameras_seeing", "reinitialised", "turned", "flag"])
+        for q, (idx, fit, ess, seen, reinit, turned, flag) in zip(Q, rows):
+            w.writerow([idx, f"{idx / fps:.6f}", *(f"{x:.6f}" for x in q), f"{fit:.4f}", f"{ess:.2f}", seen, reinit, turned, flag])
+    os.replace(tmp, path)
+
+
+def _write_errors(path: Path, per_frame: dict, start: int) -> None:
+    names = list(per_frame["joints_cm"])
+    F = len(per_frame["joints_cm"][names[0]])
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frame", *(f"{n}_cm" for n in names), *(f"{n}_px" for n in names)])
+        for i in range(F):
+            w.writerow([start + i, *(f"{per_frame['joints_cm'][n][i]:.3f}" for n in names), *(f"{per_frame['pixels'][n][i]:.3f}" for n in names)])
+    os.replace(tmp, path)
+
+
+def _plot_errors(path: Path, per_frame: dict, occlusions, fps: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    for name in ("Pelvis", "LKnee", "LAnkle"):
+        if name in per_frame["joints_cm"]:
+            e = np.asarray(per_frame["joints_cm"][name])
+            ax.plot(np.arange(len(e)) / fps, e, label=name, lw=1.2)
+    for a, b in occlusions:
+        ax.axvspan(a / fps, b / fps, color="grey", alpha=0.3, lw=0)
+    ax.axhline(10.0, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("3D error (cm)")
+    ax.set_title("Tracking error over time (grey: occlusion intervals)")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _hydra_entry():
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+
+    from .config import ConfigError, register
+    from .paths import config_dir
+
+    register()
+
+    @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="track")
+    def _main(cfg) -> None:
+        out_dir = HydraConfig.get().runtime.output_dir
+        try:
+            run(cfg, out_dir)
+        except (CaptureError, ConfigError) as e:
+            print(f"mocap-track: {e}", file=sys.stderr)
+            sys.exit(2)
+
+    _main()
+
+
+def main() -> None:
+    """Console entry point."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    _hydra_entry()
+
+
+if __name__ == "__main__":
+    main()

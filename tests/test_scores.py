@@ -1,0 +1,196 @@
+import math
+
+import pytest
+import torch
+
+from _synthetic import maps_for, other_body, room_cameras
+from mocap_torch.body import load_body
+from mocap_torch.render import project_parts, sample_points, soft_outline, soft_silhouette
+from mocap_torch.scores import (
+    ChamferScore,
+    FrameMaps,
+    Likelihood,
+    PixelScore,
+    chamfer_score,
+    chamfer_score_dense,
+    fuse,
+    lookup,
+    orientation_score,
+    parse_scores,
+    pixel_score,
+    pixel_score_dense,
+)
+
+
+@pytest.fixture(scope="module")
+def frame():
+    """A frame of a subject shaped unlike the model (taller, girthier), at a known pose."""
+    truth = other_body("paper8")
+    cams = room_cameras(320, 240)
+    q = truth.zero_pose(1)
+    n = truth.dof_names
+    q[0, n.index("tx")], q[0, n.index("ty")], q[0, n.index("heading")] = 3.2, 2.8, 0.7
+    q[0, n.index("lhip_flex")], q[0, n.index("rhip_flex")], q[0, n.index("rknee")] = 0.35, -0.3, 0.4
+    maps = maps_for(truth, q, cams)
+    model = load_body("paper8", height=1.82)
+    q[0, n.index("tz")] = model.standing_height
+    return model, maps, q
+
+
+def _perturbed(model, q):
+    """The true pose, then moved by 5, 10, 20 cm and turned by 10, 20 degrees."""
+    out = [q[0]]
+    for d in (0.05, 0.10, 0.20):
+        for ax in (0, 1):
+            p = q[0].clone()
+            p[ax] += d
+            out.append(p)
+    for deg in (10, 20):
+        p = q[0].clone()
+        p[model.heading_dof] += math.radians(deg)
+        out.append(p)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("path", ["samples", "dense"])
+@pytest.mark.parametrize("score", ["P", "C", "PC", "PCO"])
+def test_true_pose_wins(frame, path, score):
+    model, maps, q = frame
+    qs = _perturbed(model, q)
+    lik = Likelihood(model, score, path=path)
+    s = lik.scores(qs, maps)
+    for name in ("P", "C"):
+        if name in s:
+            total = s[name].sum(1)
+            assert int(total.argmax()) == 0, (name, total)
+    lw = lik(qs, maps)
+    assert int(lw.argmax()) == 0, lw
+    assert torch.isfinite(lw).all()
+
+
+def test_constant_shift_leaves_weights_unchanged():
+    g = torch.Generator().manual_seed(0)
+    s = {"P": torch.rand(30, 4, generator=g), "C": -5 * torch.rand(30, 4, generator=g), "O": -torch.rand(30, generator=g)}
+    T = {"P": 0.02, "C": 1.0, "O": 0.05}
+    w1 = torch.softmax(fuse(s, T), 0)
+    w2 = torch.softmax(fuse({k: v + 3.7 for k, v in s.items()}, T), 0)
+    assert torch.allclose(w1, w2, atol=1e-6)
+
+
+def test_hidden_subject_gives_flat_finite_weights(frame):
+    model, maps, q = frame
+    empty = FrameMaps(
+        maps.cameras,
+        torch.zeros_like(maps.silhouette),
+        torch.full_like(maps.distance, maps.max_distance),
+        torch.zeros(4),
+        maps.max_distance,
+    )
+    qs = _perturbed(model, q)
+    for path in ("samples", "dense"):
+        lw = Likelihood(model, "PC", path=path)(qs, empty)
+        assert torch.isfinite(lw).all()
+        w = torch.softmax(lw, 0)
+        assert torch.allclose(w, torch.full_like(w, 1 / len(w)), atol=1e-5)
+
+
+def test_camera_without_information_keeps_ranking(frame):
+    model, maps, q = frame
+    qs = _perturbed(model, q)
+    lik = Likelihood(model, "PC")
+    order = torch.argsort(lik(qs, maps))
+    sil = maps.silhouette.clone()
+    dist = maps.distance.clone()
+    sil[2] = 0
+    dist[2] = maps.max_distance
+    area = sil.sum((1, 2, 3))
+    blind = FrameMaps(maps.cameras, sil, dist, area, maps.max_distance)
+    lw_blind = lik(qs, blind)
+    # camera 2 contributes a constant: the others' ranking stands
+    sub = FrameMaps(maps.cameras.select([0, 1, 3]), sil[[0, 1, 3]], dist[[0, 1, 3]], area[[0, 1, 3]], maps.max_distance)
+    assert torch.allclose(torch.softmax(lw_blind, 0), torch.softmax(lik(qs, sub), 0), atol=1e-5)
+    # and a dropped camera (weight 0) is the same as no camera
+    dropped = FrameMaps(maps.cameras, maps.silhouette, maps.distance, maps.silhouette_area, maps.max_distance, torch.tensor([1.0, 1.0, 0.0, 1.0]))
+    assert torch.allclose(torch.softmax(lik(qs, dropped), 0), torch.softmax(lik(qs, sub), 0), atol=1e-5)
+    assert order[-1] == 0
+
+
+def test_orientation_score():
+    h = torch.tensor([0.0, 0.5, -0.5, math.pi, 2 * math.pi])
+    o = orientation_score(h, torch.tensor([0.3, 0.0]))
+    assert o[0] == 0 and o[4].abs() < 1e-9
+    assert torch.allclose(o[1], o[2]) and o[1] < 0
+    assert o[3] == pytest.approx(-(math.pi**2) * 0.3, rel=1e-5)
+    assert (orientation_score(h, torch.zeros(2)) == 0).all()
+    assert (orientation_score(h, None) == 0).all()
+
+
+def test_parse_scores():
+    assert parse_scores("PCO") == ("P", "C", "O")
+    assert parse_scores("op") == ("P", "O")
+    for bad in ("", "X", "PP", "PCX"):
+        with pytest.raises(ValueError, match="PCO"):
+            parse_scores(bad)
+
+
+def test_modules_equal_functions(frame):
+    model, maps, q = frame
+    k = model(q)
+    sp = sample_points(project_parts(k.axes, k.radii, maps.cameras))
+    assert torch.equal(PixelScore(0.1)(sp, maps.silhouette, maps.silhouette_area), pixel_score(sp, maps.silhouette, maps.silhouette_area))
+    assert torch.equal(ChamferScore(1.0)(sp, maps.distance, 30.0), chamfer_score(sp, maps.distance, 30.0))
+    with pytest.raises(ValueError, match="temperature"):
+        PixelScore(0.0)
+
+
+def test_lookup_modes_agree_at_pixel_centres():
+    img = torch.rand(2, 1, 5, 7)
+    pts = torch.tensor([[[[0.0, 0.0], [6.0, 4.0], [3.0, 2.0], [-3.0, 1.0]]] * 2])  # (1, 2, 4, 2)
+    a = lookup(img, pts, outside=9.0, mode="nearest")
+    b = lookup(img, pts, outside=9.0, mode="bilinear")
+    assert torch.allclose(a, b, atol=1e-6)
+    assert a[0, 0, 3] == 9.0
+    with pytest.raises(ValueError, match="got"):
+        lookup(img[0], pts, 0.0)
+
+
+def test_partial_body_scores(frame):
+    model, maps, q = frame
+    lik = Likelihood(model, "PC")
+    torso = model.factors[0].cumulative_parts
+    s_part = lik.scores(q, maps, parts=torso)
+    s_all = lik.scores(q, maps)
+    # the torso alone explains less of the silhouette than the whole body
+    assert (s_part["P"] < s_all["P"]).all()
+
+
+def test_gradcheck_dense_scores():
+    torch.manual_seed(0)
+    model = load_body("paper8", dtype=torch.float64)
+    cams = room_cameras(40, 30, dtype=torch.float64)
+    q0 = model.zero_pose(1)
+    q0[0, :2] = torch.tensor([3.5, 3.0], dtype=torch.float64)
+    sil = torch.zeros(4, 1, 30, 40, dtype=torch.float64)
+    sil[:, :, 8:25, 15:25] = 1
+    dist = torch.rand(4, 1, 30, 40, dtype=torch.float64) * 5
+
+    def f(q):
+        k = model(q)
+        pr = project_parts(k.axes, k.radii, cams)
+        p = pixel_score_dense(soft_silhouette(pr, 30, 40, sigma=1.0), sil)
+        c = chamfer_score_dense(soft_outline(pr, 30, 40, sigma=1.0), dist)
+        return torch.cat([p.reshape(-1), c.reshape(-1)])
+
+    q = q0.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(f, (q,), eps=1e-6, atol=1e-5)
+    f(q).sum().backward()
+    assert torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
+
+
+def test_bilinear_samples_have_gradients(frame):
+    model, maps, q = frame
+    lik = Likelihood(model, "PC", lookup="bilinear")
+    q = q.clone().requires_grad_(True)
+    s = lik.scores(q, maps)
+    (s["P"].sum() + s["C"].sum()).backward()
+    assert torch.isfinite(q.grad).all() and q.grad[0, :2].abs().sum() > 0
