@@ -122,7 +122,7 @@ class StaticDiffusion:
 
     def __call__(self, q, log_w, dofs, step, generator=None) -> torch.Tensor:
         n = min(self.survivors, q.shape[0])
-        lw = torch.nan_to_num(log_w, nan=-torch.inf)
+        lw = torch.where(torch.isnan(log_w), torch.full_like(log_w, -torch.inf), log_w)
         best = torch.topk(lw, n).indices
         # fill up to N by repeating the best when fewer distinct particles exist
         if n < self.survivors:

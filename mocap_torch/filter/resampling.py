@@ -27,7 +27,7 @@ class Weights:
     @property
     def normalised(self) -> torch.Tensor:
         """``(P,)`` summing to 1; uniform when every log weight is -inf or NaN."""
-        lw = torch.nan_to_num(self.log, nan=-torch.inf)
+        lw = torch.where(torch.isnan(self.log), torch.full_like(self.log, -torch.inf), self.log)
         m = lw.max()
         if not torch.isfinite(m):
             return torch.full_like(lw, 1.0 / lw.numel())

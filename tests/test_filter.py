@@ -1,0 +1,141 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+
+from _synthetic import maps_for, room_cameras, walk
+from mocap_torch.body import load_body
+from mocap_torch.filter import (
+    FactoredFilter,
+    StaticDiffusion,
+    Weights,
+    lattice,
+    make_diffusion,
+    resample,
+)
+from mocap_torch.scores import FrameMaps, Likelihood
+
+
+@pytest.fixture(scope="module")
+def world():
+    body = load_body("paper8")
+    cams = room_cameras(160, 120)
+    truth = walk(body, 30)
+    maps = [maps_for(body, truth[i : i + 1], cams) for i in range(truth.shape[0])]
+    return body, cams, truth, maps
+
+
+def _track(body, maps, diffusion, seed=0, scores="PCO"):
+    filt = FactoredFilter(body, Likelihood(body, scores, T_P=0.5), diffusion, 30.0, seed=seed)
+    return filt, torch.stack([filt.step(m).pose for m in maps])
+
+
+def _pelvis_cm(body, poses, truth):
+    return (body.joints(poses)[:, 0] - body.joints(truth)[:, 0]).norm(dim=-1) * 100
+
+
+@pytest.mark.parametrize("name,kw", [("adaptive", {"particles": 50}), ("static", {"survivors": 20, "points": 10})])
+def test_tracks_a_short_walk(world, name, kw):
+    body, cams, truth, maps = world
+    _, poses = _track(body, maps, make_diffusion(name, **kw))
+    err = _pelvis_cm(body, poses, truth)
+    assert torch.isfinite(poses).all()
+    assert err.mean() < 5.0, err
+    # after the front/back turn has settled, the legs follow too
+    j = (body.joints(poses) - body.joints(truth)).norm(dim=-1)[10:] * 100
+    assert j.mean() < 12.0, j.mean(0)
+
+
+def test_same_seed_same_trajectory(world):
+    body, cams, truth, maps = world
+    _, a = _track(body, maps[:8], make_diffusion("adaptive", particles=30), seed=3)
+    _, b = _track(body, maps[:8], make_diffusion("adaptive", particles=30), seed=3)
+    _, c = _track(body, maps[:8], make_diffusion("adaptive", particles=30), seed=4)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+
+
+def test_static_diffusion_grid_inside_limits():
+    body = load_body("paper8")
+    sd = StaticDiffusion(survivors=20, points=10)
+    q = body.clamp(body.zero_pose(200) + 0.01 * torch.randn(200, body.D, generator=torch.Generator().manual_seed(0)))
+    lw = torch.randn(200, generator=torch.Generator().manual_seed(1))
+    step = body.max_step(30.0)
+    for dofs in sd.stages((4,)):
+        out = body.clamp(sd(q, lw, dofs, step))
+        assert out.shape == (200, body.D)
+        assert (out >= body.lower).all() and (out <= body.upper).all()
+        best = torch.topk(lw, 20).indices
+        # each survivor gets K regular points over [q - step, q + step] in that dof
+        parent = q[best].repeat_interleave(10, 0)
+        off = (out[:, 4] - parent[:, 4]).reshape(20, 10) / step[4]
+        expect = torch.linspace(-0.9, 0.9, 10)
+        assert torch.allclose(torch.sort(off, 1).values, expect.expand(20, 10), atol=1e-4)
+        others = [d for d in range(body.D) if d != 4]
+        assert torch.equal(out[:, others], parent[:, others])
+
+
+def test_lattice_is_regular_in_every_axis():
+    pts = lattice(10, 4)
+    for d in range(4):
+        assert torch.allclose(torch.sort(pts[:, d]).values, torch.linspace(-0.9, 0.9, 10), atol=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["systematic", "multinomial", "stratified"])
+def test_children_proportional_to_weights(scheme):
+    g = torch.Generator().manual_seed(0)
+    w = torch.tensor([0.5, 0.25, 0.15, 0.07, 0.03], dtype=torch.float64)
+    n = 20000
+    idx = resample(Weights(torch.log(w)), n, scheme, g)
+    counts = np.bincount(idx.numpy(), minlength=5)
+    chi2, p = stats.chisquare(counts, w.numpy() * n)
+    assert p > 0.001, (counts, p)
+    if scheme == "systematic":  # systematic resampling is within one child of n w_i
+        assert (np.abs(counts - w.numpy() * n) <= 1).all()
+
+
+def test_unknown_names_list_known():
+    with pytest.raises(ValueError, match="multinomial"):
+        resample(torch.zeros(3), 3, "nope")
+    with pytest.raises(ValueError, match="adaptive"):
+        make_diffusion("nope")
+
+
+def test_weights_are_safe():
+    w = Weights(torch.tensor([-1e30, -1e30, float("nan")]))
+    assert torch.allclose(w.normalised, torch.tensor([0.5, 0.5, 0.0]))  # NaN counts as impossible
+    w = Weights(torch.tensor([-float("inf"), float("nan")]))
+    assert torch.allclose(w.normalised, torch.full((2,), 0.5))
+    w = Weights(torch.tensor([1000.0, 0.0]))
+    assert w.normalised[0] == 1.0 and w.ess == pytest.approx(1.0)
+
+
+def test_occlusion_gives_no_nan_and_tracking_resumes(world):
+    body, cams, truth, maps = world
+    empty = FrameMaps(
+        cams,
+        torch.zeros_like(maps[0].silhouette),
+        torch.full_like(maps[0].distance, 30.0),
+        torch.zeros(4),
+        30.0,
+    )
+    seq = maps[:12] + [empty] * 6 + maps[18:]
+    filt, poses = _track(body, seq, make_diffusion("adaptive", particles=50))
+    assert torch.isfinite(poses).all()
+    err = _pelvis_cm(body, poses, truth)
+    assert err[-5:].mean() < 8.0, err
+
+
+def test_reinitialises_when_lost(world):
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, "PC", T_P=0.5), make_diffusion("adaptive", particles=50), 30.0, lost_frames=3)
+    filt.step(maps[0])
+    far = truth[0].clone()
+    far[0] += 1.5  # teleport the filter 1.5 m away
+    filt.reset(far)
+    flags = [filt.step(m).reinitialised for m in maps[1:10]]
+    assert any(flags)
+    last = filt.history[-1]
+    assert float((body.joints(last[None])[0, 0] - body.joints(truth[9:10])[0, 0]).norm()) < 0.1
