@@ -86,6 +86,13 @@ class Kinematics:
         return T
 
 
+def _mm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Batched small matrix products: ``@`` in eager mode, broadcast products under torch.compile (they fuse; bmm does not)."""
+    if torch.compiler.is_compiling():
+        return (A[..., :, :, None] * B[..., None, :, :]).sum(-2)
+    return A @ B
+
+
 def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     """Rotations about fixed unit ``axis (3,)`` by ``angle (P,)`` -> ``(P, 3, 3)``."""
     c, s = torch.cos(angle), torch.sin(angle)
@@ -238,6 +245,44 @@ class BodyModel:
         self.speed = self._speed.to(**dd)
         self.part_link = self.part_link.to(self.device)
         self.marker_link = self.marker_link.to(self.device)
+        self._flatten()
+
+    def _flatten(self) -> None:
+        """Index tensors for the level-by-level forward kinematics."""
+        dev, dt = self.device, self.dtype
+        Fn = len(self._parent)
+        rev = [f for f in range(Fn) if self._kind[f] in ("revolute", "continuous")]
+        pris = [f for f in range(Fn) if self._kind[f] == "prismatic"]
+        L = lambda x: torch.tensor(x, dtype=torch.long, device=dev)  # noqa: E731
+        self._rev_frame, self._rev_dof = L(rev), L([self._dof[f] for f in rev])
+        self._pris_frame, self._pris_dof = L(pris), L([self._dof[f] for f in pris])
+        ax = self._axes[rev].to(dtype=dt, device=dev)
+        x, y, z = ax.unbind(-1)
+        zero = torch.zeros_like(x)
+        K = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(-1, 3, 3)
+        self._rev_I = torch.eye(3, dtype=dt, device=dev).expand(len(rev), 3, 3)
+        self._rev_K, self._rev_KK = K, K @ K
+        self._pris_dir = (self.off_R[self._pris_frame] @ self._axes[pris].to(dtype=dt, device=dev)[..., None])[..., 0]
+        # where each frame's local rotation / translation sits in the concatenations
+        loc = list(range(Fn))
+        for i, f in enumerate(rev):
+            loc[f] = Fn + i
+        tloc = list(range(Fn))
+        for i, f in enumerate(pris):
+            tloc[f] = Fn + i
+        self._loc_index, self._tloc_index = L(loc), L(tloc)
+        depth = [0] * Fn
+        for f in range(Fn):
+            depth[f] = 0 if self._parent[f] < 0 else depth[self._parent[f]] + 1
+        levels = [[f for f in range(Fn) if depth[f] == d] for d in range(max(depth) + 1)]
+        pos, within = {}, {}
+        for lvl in levels:
+            for i, f in enumerate(lvl):
+                pos[f] = len(pos)
+                within[f] = i
+        self._levels = [L(lvl) for lvl in levels]
+        self._level_parent = [L([within[self._parent[f]] if self._parent[f] >= 0 else 0 for f in lvl]) for lvl in levels]
+        self._frame_order = L([pos[f] for f in range(Fn)])
 
     def to(self, device=None, dtype=None) -> "BodyModel":
         """Move (in place) to ``device`` / ``dtype``; returns self."""
@@ -309,29 +354,32 @@ class BodyModel:
 
     # ------------------------------------------------------------ kinematics
     def link_frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """World frames of every link: rotations ``(P, F, 3, 3)`` and origins ``(P, F, 3)``."""
+        """World frames of every link: rotations ``(P, F, 3, 3)`` and origins ``(P, F, 3)``.
+
+        One batched pass: the joint rotations of all revolute frames at once,
+        then the tree composed level by level (frames of one depth together).
+        """
         if q.ndim != 2 or q.shape[-1] != self.D:
             raise ValueError(f"poses must have shape (P, {self.D}), got {tuple(q.shape)}")
         P = q.shape[0]
-        Rs: list[torch.Tensor] = []
-        ts: list[torch.Tensor] = []
-        for f, parent in enumerate(self._parent):
-            R_off, t_off = self.off_R[f], self.off_t[f]
-            if parent < 0:
-                R = R_off.expand(P, 3, 3)
-                t = t_off.expand(P, 3)
-            else:
-                R = Rs[parent] @ R_off
-                t = ts[parent] + Rs[parent] @ t_off
-            d = self._dof[f]
-            if d >= 0:
-                if self._kind[f] == "prismatic":
-                    t = t + (R @ self.axes_dof[f]) * q[:, d : d + 1]
-                else:
-                    R = R @ _axis_angle(self._axes[f], q[:, d])
-            Rs.append(R)
-            ts.append(t)
-        return torch.stack(Rs, 1), torch.stack(ts, 1)
+        # local transforms: R_off @ R_joint, t_off + R_off @ axis * q (prismatic)
+        ang = q[:, self._rev_dof]  # (P, n_rev)
+        c, s = torch.cos(ang)[..., None, None], torch.sin(ang)[..., None, None]
+        Rj = self._rev_I + s * self._rev_K + (1.0 - c) * self._rev_KK  # (P, n_rev, 3, 3)
+        R_rev = _mm(self.off_R[self._rev_frame], Rj)  # (P, n_rev, 3, 3)
+        R_loc = torch.cat([self.off_R.expand(P, -1, -1, -1), R_rev], 1)[:, self._loc_index]
+        t_pris = self.off_t[self._pris_frame] + self._pris_dir * q[:, self._pris_dof, None]  # (P, n_pris, 3)
+        t_loc = torch.cat([self.off_t.expand(P, -1, -1), t_pris], 1)[:, self._tloc_index]
+        Rs = [R_loc[:, self._levels[0]]]
+        ts = [t_loc[:, self._levels[0]]]
+        for lvl, par in zip(self._levels[1:], self._level_parent[1:]):
+            # every parent is in the level just above
+            Rp, tp = Rs[-1][:, par], ts[-1][:, par]
+            Rs.append(_mm(Rp, R_loc[:, lvl]))
+            ts.append(tp + _mm(Rp, t_loc[:, lvl, :, None])[..., 0])
+        R = torch.cat(Rs, 1)[:, self._frame_order]
+        t = torch.cat(ts, 1)[:, self._frame_order]
+        return R, t
 
     def forward(self, q: torch.Tensor) -> Kinematics:
         """Forward kinematics for poses ``(P, D)``."""

@@ -35,6 +35,8 @@ __all__ = [
     "hard_silhouette",
     "soft_outline",
     "sample_points",
+    "capsule_lattice",
+    "lattice_coordinates",
     "pixel_grid",
 ]
 
@@ -162,56 +164,68 @@ class SamplePoints:
     outline_weight: torch.Tensor
 
 
-def _lattice(n_along: int, n_across: int, dtype, device):
+def lattice_coordinates(n_along: int, n_across: int, dtype=torch.float32, device=None):
     """Cell centres of the unit lattice: along ``(n_along,)`` in (0, 1), across ``(n_across,)`` in (-1, 1)."""
     along = (torch.arange(n_along, dtype=dtype, device=device) + 0.5) / n_along
     across = -1.0 + (2.0 * torch.arange(n_across, dtype=dtype, device=device) + 1.0) / n_across
     return along, across
 
 
+def capsule_lattice(ax, ay, bx, by, r0, r1, along, across, n_along: int, n_across: int):
+    """Points of a lattice laid over 2D tapered capsules, as separate coordinate tensors.
+
+    The lattice runs along each capsule's axis from the tip of one round cap
+    to the tip of the other (``along`` in (0, 1)) and across its local width
+    (``across`` in [-1, 1]: the radius along the cylinder, the circle over the
+    caps). Every argument broadcasts: the capsule quantities ``ax, ay, bx, by,
+    r0, r1`` (axis end points and radii, pixels) carry singleton lattice
+    dimensions where ``along`` and ``across`` carry theirs, so the caller
+    chooses the memory layout (e.g. particles innermost for vectorised loops).
+
+    Returns:
+        ``(x, y, area)``: point coordinates and the area of each point's cell
+        (``n_along`` and ``n_across`` are the lattice sizes the cells divide).
+    """
+    ex, ey = bx - ax, by - ay
+    length = torch.sqrt(ex * ex + ey * ey).clamp_min(1e-6)
+    ux, uy = ex / length, ey / length
+    total = r0 + length + r1
+    ell = along * total - r0
+    frac = (ell / length).clamp(0.0, 1.0)
+    r = r0 + frac * (r1 - r0)
+    before = (-ell).clamp_min(0.0)
+    after = (ell - length).clamp_min(0.0)
+    w_cap0 = (r0 * r0 - before * before).clamp_min(0.0).sqrt()
+    w_cap1 = (r1 * r1 - after * after).clamp_min(0.0).sqrt()
+    w = torch.where(before > 0, w_cap0, torch.where(after > 0, w_cap1, r))
+    cx, cy = ax + ell * ux, ay + ell * uy
+    off = across * w
+    x = cx - off * uy
+    y = cy + off * ux
+    area = (total / n_along) * (2.0 / n_across) * w
+    return x, y, area
+
+
 def sample_points(proj: ProjectedParts, n_along: int = 8, n_across: int = 4, n_outline: int = 8) -> SamplePoints:
     """Place a lattice of ``n_along x n_across`` inner points and ``2 n_outline`` outline points on each part.
 
-    The lattice runs along the capsule's axis from the tip of one cap to the
-    tip of the other and across its local width (the radius along the
-    cylinder, the circle over the caps), so it covers the 2D shape evenly; each
+    The lattice (:func:`capsule_lattice`) covers the 2D shape evenly; each
     inner point's area is its cell's. Outline points lie on both sides at
     ``n_outline`` stations spread the same way.
     """
-    a = proj.ends[..., 0, :]
-    b = proj.ends[..., 1, :]
-    r0, r1 = proj.radii[..., 0], proj.radii[..., 1]
-    ab = b - a
-    length = ab.norm(dim=-1).clamp_min(1e-6)  # (P, V, L)
-    e = ab / length[..., None]
-    nrm = torch.stack([-e[..., 1], e[..., 0]], -1)
-    total = r0 + length + r1
-
-    def stations(t: torch.Tensor):
-        # t (n,) in (0, 1) -> positions along the axis (P,V,L,n) from a, and half widths
-        ell = -r0[..., None] + t * total[..., None]
-        frac = (ell / length[..., None]).clamp(0.0, 1.0)
-        r_here = r0[..., None] + frac * (r1 - r0)[..., None]
-        before = (-ell).clamp_min(0.0)
-        after = (ell - length[..., None]).clamp_min(0.0)
-        w_cap0 = (r0[..., None] ** 2 - before**2).clamp_min(0.0).sqrt()
-        w_cap1 = (r1[..., None] ** 2 - after**2).clamp_min(0.0).sqrt()
-        w = torch.where(before > 0, w_cap0, torch.where(after > 0, w_cap1, r_here))
-        return ell, w
-
-    along, across = _lattice(n_along, n_across, proj.ends.dtype, proj.ends.device)
-    ell, w = stations(along)  # (P, V, L, A)
-    centre = a[..., None, :] + ell[..., None] * e[..., None, :]  # (P, V, L, A, 2)
-    offset = w[..., None, None] * across[:, None] * nrm[..., None, None, :]  # (P, V, L, A, C, 2)
-    inner = (centre[..., None, :] + offset).flatten(-3, -2)
-    cell = (total / n_along)[..., None] * (2.0 * w / n_across)  # (P, V, L, A)
-    area = cell[..., None].expand(*cell.shape, n_across).flatten(-2)
-    area = area * proj.valid[..., None]
-
-    t_out, _ = _lattice(n_outline, 1, proj.ends.dtype, proj.ends.device)
-    ell_o, w_o = stations(t_out)
-    centre_o = a[..., None, :] + ell_o[..., None] * e[..., None, :]
-    side = w_o[..., None] * nrm[..., None, :]
-    outline = torch.cat([centre_o + side, centre_o - side], -2)
-    weight = proj.valid[..., None].to(outline.dtype).expand(*outline.shape[:-1])
+    dt, dev = proj.ends.dtype, proj.ends.device
+    e = proj.ends[..., None, None]  # (P, V, L, 2, 2, 1, 1)
+    ax, ay, bx, by = e[:, :, :, 0, 0], e[:, :, :, 0, 1], e[:, :, :, 1, 0], e[:, :, :, 1, 1]
+    r0, r1 = proj.radii[..., 0, None, None], proj.radii[..., 1, None, None]
+    along, across = lattice_coordinates(n_along, n_across, dt, dev)
+    x, y, area = capsule_lattice(ax, ay, bx, by, r0, r1, along[:, None], across, n_along, n_across)
+    inner = torch.stack([x, y], -1).flatten(-3, -2)
+    area = (area.expand_as(x) * proj.valid[..., None, None]).flatten(-2)
+    t_out, _ = lattice_coordinates(n_outline, 1, dt, dev)
+    sides = torch.tensor([1.0, -1.0], dtype=dt, device=dev)
+    xo, yo, _ = capsule_lattice(ax, ay, bx, by, r0, r1, t_out[None, :], sides[:, None], n_outline, 1)
+    # sides x stations: the first n_outline points on one side, then the other
+    xo, yo = torch.broadcast_tensors(xo, yo)
+    outline = torch.stack([xo, yo], -1).flatten(-3, -2)
+    weight = proj.valid[..., None].to(dt).expand(*outline.shape[:-1])
     return SamplePoints(inner=inner, area=area, outline=outline, outline_weight=weight)

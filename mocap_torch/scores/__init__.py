@@ -1,6 +1,9 @@
 """The paper's scores P (pixels), C (chamfer), O (orientation) and their softmax fusion."""
 
 from .functional import (
+    gather_nearest,
+    lattice_scores,
+    sample_scores,
     chamfer_score,
     chamfer_score_dense,
     fuse,
@@ -13,5 +16,5 @@ from .modules import SCORE_NAMES, ChamferScore, FrameMaps, Likelihood, Orientati
 
 __all__ = [
     "SCORE_NAMES", "ChamferScore", "FrameMaps", "Likelihood", "OrientationScore", "PixelScore", "parse_scores",
-    "chamfer_score", "chamfer_score_dense", "fuse", "lookup", "orientation_score", "pixel_score", "pixel_score_dense",
+    "gather_nearest", "lattice_scores", "sample_scores", "chamfer_score", "chamfer_score_dense", "fuse", "lookup", "orientation_score", "pixel_score", "pixel_score_dense",
 ]  # fmt: skip

@@ -29,10 +29,13 @@ import math
 import torch
 import torch.nn.functional as F
 
-from ..render.raster import SamplePoints
+from ..render.raster import SamplePoints, capsule_lattice, lattice_coordinates
 
 __all__ = [
     "lookup",
+    "sample_scores",
+    "lattice_scores",
+    "gather_nearest",
     "pixel_score",
     "chamfer_score",
     "pixel_score_dense",
@@ -67,15 +70,8 @@ def lookup(image: torch.Tensor, points: torch.Tensor, outside: float, mode: str 
     rest = points.shape[2:-1]
     pts = points.reshape(P, V, -1, 2)
     if mode == "nearest":
-        u = torch.round(pts[..., 0])
-        v = torch.round(pts[..., 1])
-        inside = (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
-        ui = u.clamp(0, W - 1).long()
-        vi = v.clamp(0, H - 1).long()
-        cam = torch.arange(V, device=image.device).view(1, V, 1) * (H * W)
-        flat = image.reshape(-1)
-        vals = flat[(cam + vi * W + ui).reshape(-1)].reshape(ui.shape)
-        vals = torch.where(inside, vals, torch.full_like(vals, outside))
+        cam = torch.arange(V, device=image.device).view(1, V, 1)
+        vals = gather_nearest(image, pts[..., 0], pts[..., 1], cam, outside)
     elif mode == "bilinear":
         # grid_sample with align_corners=True maps -1..1 to pixel centres 0..W-1
         gx = 2.0 * pts[..., 0] / max(W - 1, 1) - 1.0
@@ -87,6 +83,73 @@ def lookup(image: torch.Tensor, points: torch.Tensor, outside: float, mode: str 
     else:
         raise ValueError(f"lookup mode must be one of ['nearest', 'bilinear'], got {mode!r}")
     return vals.reshape(P, V, *rest)
+
+
+def gather_nearest(image: torch.Tensor, x: torch.Tensor, y: torch.Tensor, camera: torch.Tensor, outside: float) -> torch.Tensor:
+    """Integer lookups: ``image (V, 1, H, W)`` at the pixels nearest to ``(x, y)`` of camera ``camera``.
+
+    ``x``, ``y`` and ``camera`` (int camera indices) broadcast together, in
+    any layout; points off the image read ``outside``.
+    """
+    V, _, H, W = image.shape
+    u = torch.round(x)
+    v = torch.round(y)
+    inside = (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+    idx = camera * (H * W) + v.clamp(0, H - 1).long() * W + u.clamp(0, W - 1).long()
+    vals = image.reshape(-1)[idx.reshape(-1)].reshape(idx.shape)
+    return torch.where(inside, vals, torch.full_like(vals, outside))
+
+
+def lattice_scores(
+    capsules: torch.Tensor,
+    valid: torch.Tensor,
+    part_weight: torch.Tensor,
+    silhouette: torch.Tensor,
+    silhouette_area: torch.Tensor,
+    distance: torch.Tensor,
+    max_distance: float,
+    n_along: int,
+    n_across: int,
+    n_outline: int,
+    pixel: bool = True,
+    chamfer: bool = True,
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """P and C ``(P, V)`` by integer lookups at the capsules' sample lattices, particles innermost.
+
+    The fast path of the likelihood, laid out for vectorised loops (and
+    ``torch.compile``): the lattice of :func:`~mocap_torch.render.raster.capsule_lattice`
+    is built with the particles as the last, contiguous dimension.
+
+    Args:
+        capsules: ``(6, V, L, P)``: axis end points ``ax, ay, bx, by`` and
+            radii ``r0, r1`` in pixels.
+        valid: ``(V, L, P)`` the part is in front of the camera.
+        part_weight: ``(L,)`` 1 for the parts that take part (partial body).
+    """
+    V, L, P = valid.shape
+    dt, dev = capsules.dtype, capsules.device
+    c = capsules[..., None, None, :]  # (6, V, L, 1, 1, P)
+    ax, ay, bx, by, r0, r1 = c.unbind(0)
+    cam = torch.arange(V, device=dev).view(V, 1, 1, 1, 1)
+    w = valid.to(dt)[:, :, None, None, :] * part_weight.view(1, L, 1, 1, 1)
+    p = q = None
+    if pixel:
+        along, across = lattice_coordinates(n_along, n_across, dt, dev)
+        x, y, area = capsule_lattice(ax, ay, bx, by, r0, r1, along.view(-1, 1, 1), across.view(-1, 1), n_along, n_across)
+        sil = gather_nearest(silhouette, x, y, cam, 0.0)
+        aw = area * w  # (V, L, A, 1, P)
+        I = (sil * aw).sum((1, 2, 3))
+        A = aw.sum((1, 2, 3)) * n_across
+        N = (A + silhouette_area[:, None] - 2.0 * I).clamp_min(0.0)
+        p = (I / (N + 1.0)).t()
+    if chamfer:
+        t_out, _ = lattice_coordinates(n_outline, 1, dt, dev)
+        sides = torch.tensor([1.0, -1.0], dtype=dt, device=dev)
+        x, y, _ = capsule_lattice(ax, ay, bx, by, r0, r1, t_out.view(1, -1, 1), sides.view(-1, 1, 1), n_outline, 1)
+        d = gather_nearest(distance, x, y, cam, max_distance)  # (V, L, 2, T, P)
+        n = w.sum((1, 2, 3)) * (2 * n_outline)
+        q = (-(d * w).sum((1, 2, 3)) / n.clamp_min(1.0)).t()
+    return p, q
 
 
 def pixel_score(
@@ -111,6 +174,39 @@ def chamfer_score(samples: SamplePoints, distance: torch.Tensor, outside: float,
     d = lookup(distance, samples.outline, outside, mode)  # (P, V, L, T)
     w = samples.outline_weight
     return -(d * w).sum((2, 3)) / w.sum((2, 3)).clamp_min(1.0)
+
+
+def sample_scores(
+    samples: SamplePoints,
+    silhouette: torch.Tensor,
+    silhouette_area: torch.Tensor,
+    distance: torch.Tensor,
+    max_distance: float,
+    part_weight: torch.Tensor | None = None,
+    pixel: bool = True,
+    chamfer: bool = True,
+    mode: str = "nearest",
+) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """P and C ``(P, V)`` from sample points, for the parts whose ``part_weight (L,)`` is 1.
+
+    The same as :func:`pixel_score` and :func:`chamfer_score` with the parts
+    outside the selection dropped, written with a weight instead of an index
+    so that every partial body shares one (compiled) computation.
+    """
+    area, ow = samples.area, samples.outline_weight
+    if part_weight is not None:
+        area = area * part_weight[:, None]
+        ow = ow * part_weight[:, None]
+    p = c = None
+    if pixel:
+        sil = lookup(silhouette, samples.inner, 0.0, mode)
+        I = (sil * area).sum((2, 3))
+        N = (area.sum((2, 3)) + silhouette_area - 2.0 * I).clamp_min(0.0)
+        p = I / (N + 1.0)
+    if chamfer:
+        d = lookup(distance, samples.outline, max_distance, mode)
+        c = -(d * ow).sum((2, 3)) / ow.sum((2, 3)).clamp_min(1.0)
+    return p, c
 
 
 def pixel_score_dense(soft: torch.Tensor, silhouette: torch.Tensor) -> torch.Tensor:

@@ -14,14 +14,16 @@ from torch import nn
 
 from ..body import BodyModel
 from ..cameras import Cameras
-from ..render.raster import project_parts, sample_points, soft_outline, soft_silhouette
+from ..render.raster import ProjectedParts, project_parts, sample_points, soft_outline, soft_silhouette
 from .functional import (
     chamfer_score,
     chamfer_score_dense,
     fuse,
     orientation_score,
     pixel_score,
+    lattice_scores,
     pixel_score_dense,
+    sample_scores,
 )
 
 __all__ = ["PixelScore", "ChamferScore", "OrientationScore", "Likelihood", "parse_scores", "SCORE_NAMES", "FrameMaps"]
@@ -112,6 +114,8 @@ class Likelihood(nn.Module):
         lookup: ``"nearest"`` or ``"bilinear"`` (sample path only).
         n_along, n_across, n_outline: sample lattice per part.
         sigma: soft-silhouette edge width in pixels (dense path).
+        compile: run the sample path through ``torch.compile`` (one graph for
+            every partial body; the first call compiles, tens of seconds).
     """
 
     def __init__(
@@ -127,6 +131,7 @@ class Likelihood(nn.Module):
         n_across: int = 4,
         n_outline: int = 8,
         sigma: float = 0.5,
+        compile: bool = False,
     ):
         super().__init__()
         self.body = body
@@ -140,6 +145,52 @@ class Likelihood(nn.Module):
         self.P = PixelScore(T_P)
         self.C = ChamferScore(T_C)
         self.O = OrientationScore(T_O)
+        self._part_weights: dict = {}
+        self.compiled = bool(compile)
+        # two compiled stages: fused as one graph, inductor recomputes the
+        # kinematics inside the per-point loops, which is slower than both together
+        wrap = (lambda f: torch.compile(f, dynamic=None)) if compile else (lambda f: f)
+        self._project = wrap(self._project_impl)
+        self._sample = wrap(self._sample_impl)
+
+    def _project_impl(self, q, cameras):
+        """Poses -> capsules ``(6, V, L, P)`` (end points, pixel radii) and validity ``(V, L, P)``."""
+        kin = self.body(q)
+        proj = project_parts(kin.axes, kin.radii, cameras)
+        e, r = proj.ends, proj.radii
+        caps = torch.stack([e[..., 0, 0], e[..., 0, 1], e[..., 1, 0], e[..., 1, 1], r[..., 0], r[..., 1]])
+        return caps.permute(0, 2, 3, 1).contiguous(), proj.valid.permute(1, 2, 0).contiguous()
+
+    def _sample_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance):
+        return lattice_scores(
+            caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance,
+            self.n_along, self.n_across, self.n_outline, "P" in self.selected, "C" in self.selected,
+        )  # fmt: skip
+
+    def _sample_bilinear(self, q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance):
+        kin = self.body(q)
+        sp = sample_points(project_parts(kin.axes, kin.radii, cameras), self.n_along, self.n_across, self.n_outline)
+        return sample_scores(
+            sp, silhouette, silhouette_area, distance, max_distance, part_weight,
+            "P" in self.selected, "C" in self.selected, "bilinear",
+        )  # fmt: skip
+
+    def _image_kernel(self, q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance):
+        """FK -> projection -> sample lattice -> P and C."""
+        if self.lookup == "bilinear":
+            return self._sample_bilinear(q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance)
+        caps, valid = self._project(q, cameras)
+        return self._sample(caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance)
+
+    def part_weight(self, parts) -> torch.Tensor:
+        """``(L,)`` 1 for the selected parts (all when ``parts`` is None), cached per selection."""
+        key = (None if parts is None else tuple(int(p) for p in parts), self.body.device, self.body.dtype)
+        w = self._part_weights.get(key)
+        if w is None:
+            w = torch.zeros(self.body.L, dtype=self.body.dtype, device=self.body.device)
+            w[list(range(self.body.L)) if parts is None else list(key[0])] = 1.0
+            self._part_weights[key] = w
+        return w
 
     @property
     def temperatures(self) -> dict[str, float]:
@@ -161,19 +212,22 @@ class Likelihood(nn.Module):
         out: dict[str, torch.Tensor] = {}
         need_image = any(s in self.selected for s in "PC")
         if need_image:
-            kin = self.body(q)
-            axes, radii = kin.axes, kin.radii
-            if parts is not None:
-                idx = torch.as_tensor(tuple(parts), dtype=torch.long, device=axes.device)
-                axes, radii = axes[:, idx], radii[idx]
-            proj = project_parts(axes, radii, maps.cameras)
             if self.path == "samples":
-                sp = sample_points(proj, self.n_along, self.n_across, self.n_outline)
-                if "P" in self.selected:
-                    out["P"] = self.P(sp, maps.silhouette, maps.silhouette_area, self.lookup)
-                if "C" in self.selected:
-                    out["C"] = self.C(sp, maps.distance, maps.max_distance, self.lookup)
+                p, c = self._image_kernel(
+                    q, self.part_weight(parts), maps.cameras, maps.silhouette, maps.silhouette_area,
+                    maps.distance, maps.max_distance,
+                )  # fmt: skip
+                if p is not None:
+                    out["P"] = p
+                if c is not None:
+                    out["C"] = c
             else:
+                kin = self.body(q)
+                axes, radii = kin.axes, kin.radii
+                if parts is not None:
+                    idx = torch.as_tensor(tuple(parts), dtype=torch.long, device=axes.device)
+                    axes, radii = axes[:, idx], radii[idx]
+                proj = project_parts(axes, radii, maps.cameras)
                 H, W = maps.silhouette.shape[-2:]
                 if "P" in self.selected:
                     out["P"] = pixel_score_dense(soft_silhouette(proj, H, W, self.sigma), maps.silhouette)
