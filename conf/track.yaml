@@ -9,6 +9,7 @@ defaults:
   - diffusion: adaptive
   - device: cpu
   - _self_
+  - experiment: null
 
 seed: 0
 

@@ -61,7 +61,7 @@ class DeviceConfig:
 
 @dataclass
 class Temperatures:
-    P: float = 0.02
+    P: float = 0.3
     C: float = 1.0
     O: float = 0.05
 
@@ -83,21 +83,28 @@ class ObserveConfig:
 class LikelihoodConfig:
     path: str = "samples"  # samples | dense
     lookup: str = "nearest"  # nearest | bilinear
-    n_along: int = 8
-    n_across: int = 4
-    n_outline: int = 8
+    n_along: int = 6
+    n_across: int = 3
+    n_outline: int = 6
     sigma: float = 0.5
+    union: bool = True  # overlapping parts counted once, as a renderer draws them (sample path)
+    occluders: bool = True  # leave out model points behind the obstacles scene.toml describes
+    compile: bool = False  # torch.compile the sample path (pays off for long runs and many particles)
+    profile: bool = False  # split the likelihood's time into kinematics, projection, scores (run.json)
 
 
 @dataclass
 class FilterConfig:
     estimate: str = "mean"  # mean | best
     orientation_lag: int = 5  # m
-    predict: str = "none"  # none | velocity
+    predict: str = "none"  # none (random walk, the paper) | velocity (constant velocity, damped)
+    predict_gain: float = 0.8
     turn_speed: float = 0.3
     lost_fit: float = 0.2
     lost_frames: int = 10
     init_grid: float = 0.1
+    init_passes: int = 5  # factor-tree passes on the frame of a (re)initialisation
+    root_parts: str = "whole"  # whole: the torso factor is weighted with the whole body, limbs as they were; own: its own parts only (strictly factored)
 
 
 @dataclass
@@ -121,6 +128,7 @@ class TrackConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     seed: int = 0
+    resume: bool = True  # skip a run whose folder already holds complete results of the same config
 
 
 def register() -> None:
@@ -193,6 +201,8 @@ def validate(cfg) -> None:
     f = cfg.filter
     _choice(f.estimate, ("mean", "best"), "filter.estimate")
     _choice(f.predict, ("none", "velocity"), "filter.predict")
+    _choice(f.root_parts, ("whole", "own"), "filter.root_parts")
     _positive(f.orientation_lag, "filter.orientation_lag", integer=True)
+    _positive(f.init_passes, "filter.init_passes", integer=True)
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")

@@ -33,7 +33,29 @@ from .errors import CaptureError
 
 log = logging.getLogger("mocap_torch.track")
 
-__all__ = ["run", "main", "resolve_capture", "git_commit"]
+__all__ = ["run", "main", "resolve_capture", "git_commit", "config_hash", "is_complete"]
+
+
+def config_hash(cfg) -> str:
+    """A hash of everything that decides a run's result (the config without output and launcher settings)."""
+    import hashlib
+
+    from omegaconf import OmegaConf
+
+    d = OmegaConf.to_container(cfg, resolve=True)
+    for k in ("output", "hydra"):
+        d.pop(k, None)
+    d.get("device", {}).pop("threads", None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def is_complete(out_dir: str | Path, cfg) -> bool:
+    """``out_dir`` already holds the finished results of this very config (a sweep being resumed)."""
+    try:
+        info = json.loads((Path(out_dir) / "run.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return bool(info.get("complete")) and info.get("config_hash") == config_hash(cfg) and (Path(out_dir) / "trajectory.trc").is_file()
 
 
 def git_commit() -> str | None:
@@ -90,7 +112,9 @@ def _build(cfg, capture, device):
     lik = Likelihood(
         body, cfg.scores.name, T_P=T.P, T_C=T.C, T_O=T.O, path=lk.path, lookup=lk.lookup,
         n_along=lk.n_along, n_across=lk.n_across, n_outline=lk.n_outline, sigma=lk.sigma,
+        union=lk.union, compile=lk.compile, profile=lk.profile,
     )  # fmt: skip
+    lik.device_sync = device.type == "cuda"
     d = cfg.diffusion
     if d.name == "static":
         diffusion = make_diffusion("static", survivors=d.particles // d.points, points=d.points, span=d.span)
@@ -99,8 +123,8 @@ def _build(cfg, capture, device):
     f = cfg.filter
     filt = FactoredFilter(
         body, lik, diffusion, capture.fps, estimate=f.estimate, orientation_lag=f.orientation_lag,
-        predict=f.predict, turn_speed=f.turn_speed, lost_fit=f.lost_fit, lost_frames=f.lost_frames,
-        init_grid=f.init_grid, seed=cfg.seed,
+        predict=f.predict, predict_gain=f.predict_gain, turn_speed=f.turn_speed, lost_fit=f.lost_fit, lost_frames=f.lost_frames,
+        init_grid=f.init_grid, init_passes=f.init_passes, root_parts=f.root_parts, seed=cfg.seed,
     )  # fmt: skip
     return body, lik, filt
 
@@ -175,7 +199,12 @@ def run(cfg, out_dir: str | Path) -> dict:
             obs = obs_model(batch.images, batch.masks)
             if cams_obs is None:
                 cams_obs = cams.scaled(obs.scale)
-            maps = FrameMaps.from_observations(obs, cams_obs)
+                occ = None
+                if cfg.likelihood.occluders and capture.scene.obstacles:
+                    from .render.occluders import obstacle_depth
+
+                    occ = obstacle_depth(cams_obs, capture.scene.obstacles, obs.size[1], obs.size[0])
+            maps = FrameMaps.from_observations(obs, cams_obs, occluder_depth=occ, max_distance=cfg.observe.max_distance)
             t1 = time.perf_counter()
             res = filt.step(maps)
             t_stage["observations"] += t1 - t0
@@ -200,6 +229,8 @@ def run(cfg, out_dir: str | Path) -> dict:
     finally:
         bar.close()
     elapsed = time.perf_counter() - t_begin
+    for k, v in lik.timings.items():
+        t_stage[f"likelihood.{k}"] = v
     if not poses:
         raise RuntimeError("no frame was tracked")
 
@@ -240,6 +271,7 @@ def run(cfg, out_dir: str | Path) -> dict:
         "fps": tracked_fps,
         "stage_s": t_stage,
         "command": sys.argv,
+        "config_hash": config_hash(cfg),
         "complete": not interrupted,
     }
     _atomic_json(out / "run.json", info)
@@ -318,13 +350,19 @@ def _hydra_entry():
     register()
 
     @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="track")
-    def _main(cfg) -> None:
+    def _main(cfg) -> float | None:
+        """One job; returns the mean 3D Pelvis error in cm (the value a sweeper such as Optuna minimises), None without ground truth."""
         out_dir = HydraConfig.get().runtime.output_dir
+        if cfg.resume and is_complete(out_dir, cfg):
+            print(f"mocap-track: {out_dir} already holds this run's complete results: skipped (resume=false reruns it)")
+            m = Path(out_dir) / "metrics.json"
+            return json.loads(m.read_text())["joints_cm"]["Pelvis"]["mean"] if m.is_file() else None
         try:
-            run(cfg, out_dir)
+            summary = run(cfg, out_dir)
         except (CaptureError, ConfigError) as e:
             print(f"mocap-track: {e}", file=sys.stderr)
             sys.exit(2)
+        return summary.get("metrics", {}).get("joints_cm", {}).get("Pelvis", {}).get("mean")
 
     _main()
 

@@ -27,8 +27,8 @@ def world():
     return body, cams, truth, maps
 
 
-def _track(body, maps, diffusion, seed=0, scores="PCO"):
-    filt = FactoredFilter(body, Likelihood(body, scores, T_P=0.5), diffusion, 30.0, seed=seed)
+def _track(body, maps, diffusion, seed=0, scores="PCO", root_parts="whole"):
+    filt = FactoredFilter(body, Likelihood(body, scores), diffusion, 30.0, seed=seed, root_parts=root_parts)
     return filt, torch.stack([filt.step(m).pose for m in maps])
 
 
@@ -36,13 +36,15 @@ def _pelvis_cm(body, poses, truth):
     return (body.joints(poses)[:, 0] - body.joints(truth)[:, 0]).norm(dim=-1) * 100
 
 
+@pytest.mark.parametrize("root_parts,limit", [("own", 5.0), ("whole", 8.0)])
 @pytest.mark.parametrize("name,kw", [("adaptive", {"particles": 50}), ("static", {"survivors": 20, "points": 10})])
-def test_tracks_a_short_walk(world, name, kw):
+def test_tracks_a_short_walk(world, name, kw, root_parts, limit):
     body, cams, truth, maps = world
-    _, poses = _track(body, maps, make_diffusion(name, **kw))
+    _, poses = _track(body, maps, make_diffusion(name, **kw), root_parts=root_parts)
     err = _pelvis_cm(body, poses, truth)
     assert torch.isfinite(poses).all()
-    assert err.mean() < 5.0, err
+    # the torso weighted with the whole body carries last frame's swinging legs: a little less exact here
+    assert err.mean() < limit, err
     # after the front/back turn has settled, the legs follow too
     j = (body.joints(poses) - body.joints(truth)).norm(dim=-1)[10:] * 100
     assert j.mean() < 12.0, j.mean(0)
@@ -130,7 +132,7 @@ def test_occlusion_gives_no_nan_and_tracking_resumes(world):
 
 def test_reinitialises_when_lost(world):
     body, cams, truth, maps = world
-    filt = FactoredFilter(body, Likelihood(body, "PC", T_P=0.5), make_diffusion("adaptive", particles=50), 30.0, lost_frames=3)
+    filt = FactoredFilter(body, Likelihood(body, "PC"), make_diffusion("adaptive", particles=50), 30.0, lost_frames=3)
     filt.step(maps[0])
     far = truth[0].clone()
     far[0] += 1.5  # teleport the filter 1.5 m away

@@ -194,3 +194,61 @@ def test_bilinear_samples_have_gradients(frame):
     s = lik.scores(q, maps)
     (s["P"].sum() + s["C"].sum()).backward()
     assert torch.isfinite(q.grad).all() and q.grad[0, :2].abs().sum() > 0
+
+
+def test_union_gives_folding_no_gain(frame):
+    """Summed over parts, a shin folded onto its thigh double counts silhouette pixels; the union does not."""
+    model, maps, q = frame
+    folded = q.clone()
+    folded[0, model.dof_names.index("lknee")] = 2.5
+    straight = q.clone()
+    for union in (False, True):
+        s = Likelihood(model, "P", union=union).scores(torch.cat([straight, folded]), maps)["P"].sum(1)
+        if union:
+            assert s[0] > s[1]
+    # the union's model area is the hard silhouette's, the summed one larger
+    from mocap_torch.render import hard_silhouette
+    from mocap_torch.scores.functional import lattice_scores
+
+    k = model(folded)
+    pr = project_parts(k.axes, k.radii, maps.cameras)
+    hard = hard_silhouette(pr, 240, 320).float().sum((-2, -1))[0]
+    lik = Likelihood(model, "P", union=True)
+    caps, valid = lik._project(folded, maps.cameras)
+    full = torch.ones(4, 1, 240, 320)  # everything silhouette: P = I / (A_sil - I + 1)
+    for union, close in ((True, True), (False, False)):
+        p, _ = lattice_scores(caps, valid, lik.part_weight(None), full, torch.full((4,), 240 * 320.0), maps.distance, 30.0, 6, 3, 6, True, False, union)
+        A = p[0] * (240 * 320 + 1) / (1 + p[0])  # I solved from P with I = A
+        ratio = (A / hard).mean()
+        assert (abs(ratio - 1) < 0.1) == close, (union, ratio)
+
+
+def test_known_obstacles_hide_model_points(frame):
+    from mocap_torch.capture import Obstacle
+    from mocap_torch.render.occluders import obstacle_depth
+
+    model, maps, q = frame
+    cams = maps.cameras
+    # a wall-like box between camera 0 and the subject
+    c0 = cams.centres[0]
+    pel = model.joints(q)[0, 0]
+    mid = (c0 + pel) / 2
+    box = Obstacle(center=(float(mid[0]), float(mid[1]), 1.0), size=(0.4, 0.4, 2.0), yaw=0.0)
+    depth = obstacle_depth(cams, [box], 240, 320)
+    assert depth.shape == (4, 1, 240, 320)
+    assert torch.isfinite(depth[0]).any() and torch.isinf(depth).any()
+    # the box's depth at its centre pixel is about its distance along the optical axis
+    uv, z = cams.project(mid.reshape(1, 3))
+    u, v = uv[0, 0].round().long().tolist()
+    assert abs(float(depth[0, 0, v, u]) - float(z[0, 0])) < 0.3
+    # P of the true pose with the hidden part of the silhouette removed: knowing the occluder restores the score
+    sil = maps.silhouette.clone()
+    sil[0] = sil[0] * torch.isinf(depth[0])
+    hidden = FrameMaps(cams, sil, maps.distance, sil.sum((1, 2, 3)), maps.max_distance)
+    known = FrameMaps(cams, sil, maps.distance, sil.sum((1, 2, 3)), maps.max_distance, occluder_depth=depth)
+    lik = Likelihood(model, "P")
+    p_hidden = lik.scores(q, hidden)["P"][0, 0]
+    p_known = lik.scores(q, known)["P"][0, 0]
+    p_full = lik.scores(q, maps)["P"][0, 0]
+    assert p_hidden < p_known
+    assert abs(float(p_known - p_full)) < abs(float(p_hidden - p_full))

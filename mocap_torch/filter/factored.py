@@ -198,13 +198,21 @@ class FactoredFilter:
         fps: the capture's frame rate (max steps are speeds / fps).
         estimate: ``"mean"`` (weighted mean, circular for the heading) or ``"best"``.
         orientation_lag: m, frames between the outputs whose displacement feeds O.
-        predict: ``"none"`` (random walk, as the paper) or ``"velocity"`` (the
-            torso moves on by its recent velocity before diffusion).
+        predict: ``"none"`` (random walk, as the paper) or ``"velocity"``
+            (before diffusion every particle moves on by the estimate's last
+            change times ``predict_gain``, capped at the max step).
         turn_speed: with O selected, a subject moving faster than this (m/s)
             while facing more than 120 degrees away from the direction of travel
             is turned around (front/back confusion).
         lost_fit: below this fit for ``lost_frames`` frames, with at least two
             cameras seeing the subject, the subject is searched for anew.
+        root_parts: what weights the torso factor: ``"own"`` (the torso's own
+            parts, strictly factored) or ``"whole"`` (the whole body, the limbs
+            at the angles they had: they pin the torso's height and heading).
+            The wide passes after a (re)initialisation always use the whole
+            body: the torso alone cannot tell its height.
+        init_passes: how many times the factor tree is walked on the frame of a
+            (re)initialisation, to fit the limbs from the stance the search found.
         seed: seed of the filter's own random generator.
     """
 
@@ -217,11 +225,14 @@ class FactoredFilter:
         estimate: str = "mean",
         orientation_lag: int = 5,
         predict: str = "none",
+        predict_gain: float = 0.8,
         turn_speed: float = 0.3,
         lost_fit: float = 0.2,
         lost_frames: int = 10,
         min_silhouette: float = 50.0,
         init_grid: float = 0.1,
+        init_passes: int = 5,
+        root_parts: str = "whole",
         seed: int = 0,
     ):
         if estimate not in ("mean", "best"):
@@ -235,8 +246,15 @@ class FactoredFilter:
         self.body, self.likelihood, self.diffusion = body, likelihood, diffusion
         self.fps, self.estimate, self.lag, self.predict = float(fps), estimate, int(orientation_lag), predict
         self.turn_speed = float(turn_speed)
+        self.predict_gain = float(predict_gain)
         self.lost_fit, self.lost_frames, self.min_silhouette = lost_fit, lost_frames, min_silhouette
         self.init_grid = init_grid
+        if root_parts not in ("whole", "own"):
+            raise ValueError(f"root_parts must be one of ['whole', 'own'], got {root_parts!r}")
+        self.root_parts = root_parts
+        if init_passes < 1:
+            raise ValueError(f"init_passes must be >= 1, got {init_passes}")
+        self.init_passes = int(init_passes)
         self.generator = torch.Generator(device=body.device)
         self.generator.manual_seed(int(seed))
         self.step_size = body.max_step(self.fps)
@@ -280,11 +298,11 @@ class FactoredFilter:
 
         q, lw = self.particles, self.log_w
         if self.predict == "velocity" and len(self.history) >= 2:
-            tx, ty, _ = self.body.position_dofs
-            v = self.history[-1] - self.history[-2]
-            q = q.clone()
-            q[:, tx] += v[tx]
-            q[:, ty] += v[ty]
+            # every degree of freedom moves on by the estimate's last change
+            # (damped): limbs keep swinging through the moment they cross
+            v = (self.history[-1] - self.history[-2]) * self.predict_gain
+            v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
+            q = self.body.clamp(q + v)
         disp = self.displacement()
         flipped = False
         if disp is not None and "O" in self.likelihood.selected and self.history:
@@ -299,17 +317,23 @@ class FactoredFilter:
                     q = self.body.turned_around(q)
                     flipped = True
         t_diff = t_lik = 0.0
-        for i, factor in enumerate(self.body.factors):
-            for dofs in self.diffusion.stages(factor.dofs):
-                t0 = time.perf_counter()
-                q = self.body.clamp(self.diffusion(q, lw, dofs, self.step_size, self.generator))
-                t1 = time.perf_counter()
-                lw = self.likelihood(
-                    q, maps, parts=factor.cumulative_parts, displacement=disp, use_orientation=(i == 0)
-                )
-                lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
-                t_diff += t1 - t0
-                t_lik += time.perf_counter() - t1
+        # after a (re)initialisation the first frame is walked several times: the
+        # search found the torso and a stance, these passes fit the limbs,
+        # with wide steps first, narrowing to the usual one-frame step
+        passes = self.init_passes if reinit else 1
+        for k in range(passes):
+            step = self.step_size * float(passes - k)
+            for i, factor in enumerate(self.body.factors):
+                for dofs in self.diffusion.stages(factor.dofs):
+                    t0 = time.perf_counter()
+                    q = self.body.clamp(self.diffusion(q, lw, dofs, step, self.generator))
+                    t1 = time.perf_counter()
+                    whole = self.root_parts == "whole" or (reinit and k < passes - 1)
+                    parts = None if (i == 0 and whole) else factor.cumulative_parts
+                    lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
+                    lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
+                    t_diff += t1 - t0
+                    t_lik += time.perf_counter() - t1
         self.particles, self.log_w = q, lw
         w = Weights(lw)
         wn = w.normalised

@@ -20,6 +20,8 @@ def _dots(img: np.ndarray, uv: np.ndarray, colour, r: int = 2) -> None:
         if not (math.isfinite(u) and math.isfinite(v)):
             continue
         u, v = int(round(u)), int(round(v))
+        if not (-r <= u < W + r and -r <= v < H + r):
+            continue
         img[max(v - r, 0) : min(v + r + 1, H), max(u - r, 0) : min(u + r + 1, W)] = colour
 
 

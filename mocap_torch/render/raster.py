@@ -183,8 +183,10 @@ def capsule_lattice(ax, ay, bx, by, r0, r1, along, across, n_along: int, n_acros
     chooses the memory layout (e.g. particles innermost for vectorised loops).
 
     Returns:
-        ``(x, y, area)``: point coordinates and the area of each point's cell
-        (``n_along`` and ``n_across`` are the lattice sizes the cells divide).
+        ``(x, y, area, frac)``: point coordinates, the area of each point's
+        cell (``n_along`` and ``n_across`` are the lattice sizes the cells
+        divide) and the point's position along the axis in [0, 1] (to
+        interpolate per-end quantities such as depth).
     """
     ex, ey = bx - ax, by - ay
     length = torch.sqrt(ex * ex + ey * ey).clamp_min(1e-6)
@@ -203,7 +205,7 @@ def capsule_lattice(ax, ay, bx, by, r0, r1, along, across, n_along: int, n_acros
     x = cx - off * uy
     y = cy + off * ux
     area = (total / n_along) * (2.0 / n_across) * w
-    return x, y, area
+    return x, y, area, frac
 
 
 def sample_points(proj: ProjectedParts, n_along: int = 8, n_across: int = 4, n_outline: int = 8) -> SamplePoints:
@@ -218,12 +220,12 @@ def sample_points(proj: ProjectedParts, n_along: int = 8, n_across: int = 4, n_o
     ax, ay, bx, by = e[:, :, :, 0, 0], e[:, :, :, 0, 1], e[:, :, :, 1, 0], e[:, :, :, 1, 1]
     r0, r1 = proj.radii[..., 0, None, None], proj.radii[..., 1, None, None]
     along, across = lattice_coordinates(n_along, n_across, dt, dev)
-    x, y, area = capsule_lattice(ax, ay, bx, by, r0, r1, along[:, None], across, n_along, n_across)
+    x, y, area, _ = capsule_lattice(ax, ay, bx, by, r0, r1, along[:, None], across, n_along, n_across)
     inner = torch.stack([x, y], -1).flatten(-3, -2)
     area = (area.expand_as(x) * proj.valid[..., None, None]).flatten(-2)
     t_out, _ = lattice_coordinates(n_outline, 1, dt, dev)
     sides = torch.tensor([1.0, -1.0], dtype=dt, device=dev)
-    xo, yo, _ = capsule_lattice(ax, ay, bx, by, r0, r1, t_out[None, :], sides[:, None], n_outline, 1)
+    xo, yo, _, _ = capsule_lattice(ax, ay, bx, by, r0, r1, t_out[None, :], sides[:, None], n_outline, 1)
     # sides x stations: the first n_outline points on one side, then the other
     xo, yo = torch.broadcast_tensors(xo, yo)
     outline = torch.stack([xo, yo], -1).flatten(-3, -2)

@@ -113,6 +113,8 @@ def lattice_scores(
     n_outline: int,
     pixel: bool = True,
     chamfer: bool = True,
+    union: bool = True,
+    occluder_depth: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
     """P and C ``(P, V)`` by integer lookups at the capsules' sample lattices, particles innermost.
 
@@ -120,35 +122,77 @@ def lattice_scores(
     ``torch.compile``): the lattice of :func:`~mocap_torch.render.raster.capsule_lattice`
     is built with the particles as the last, contiguous dimension.
 
+    With ``union`` the model is the union of its parts, as a renderer draws
+    it: an inner point that ``k`` other parts also cover counts ``1 / (k + 1)``
+    of its area (so a leg folded onto another part gains nothing), and an
+    outline point inside another part is not on the model's outline and is
+    left out of C. With ``occluder_depth (V, 1, H, W)`` (camera depth of known
+    obstacles, inf elsewhere), points behind an obstacle are hidden from that
+    camera and left out of both scores.
+
     Args:
-        capsules: ``(6, V, L, P)``: axis end points ``ax, ay, bx, by`` and
-            radii ``r0, r1`` in pixels.
+        capsules: ``(8, V, L, P)``: axis end points ``ax, ay, bx, by``,
+            radii ``r0, r1`` in pixels, and camera depths ``z0, z1`` of the ends.
         valid: ``(V, L, P)`` the part is in front of the camera.
         part_weight: ``(L,)`` 1 for the parts that take part (partial body).
     """
     V, L, P = valid.shape
     dt, dev = capsules.dtype, capsules.device
-    c = capsules[..., None, None, :]  # (6, V, L, 1, 1, P)
-    ax, ay, bx, by, r0, r1 = c.unbind(0)
+    c = capsules[..., None, None, :]  # (8, V, L, 1, 1, P)
+    ax, ay, bx, by, r0, r1, z0, z1 = c.unbind(0)
     cam = torch.arange(V, device=dev).view(V, 1, 1, 1, 1)
-    w = valid.to(dt)[:, :, None, None, :] * part_weight.view(1, L, 1, 1, 1)
+    present = valid.to(dt) * part_weight.view(1, L, 1)  # (V, L, P)
+    w = present[:, :, None, None, :]
     p = q = None
+
+    def covered(x, y, margin):
+        """How many other present parts cover each point: (V, L, A, C, P)."""
+        # other parts j along a new axis: (V, 1, 1, 1, J, P)
+        cj = capsules[:6, :, None, None, None, :, :]
+        jax, jay, jbx, jby, jr0, jr1 = cj.unbind(0)
+        px, py = x[..., None, :], y[..., None, :]
+        ex, ey = jbx - jax, jby - jay
+        t = (((px - jax) * ex + (py - jay) * ey) / (ex * ex + ey * ey).clamp_min(1e-9)).clamp(0.0, 1.0)
+        dx, dy = px - (jax + t * ex), py - (jay + t * ey)
+        r = jr0 + t * (jr1 - jr0) - margin
+        inside = (dx * dx + dy * dy) < (r * r) * (r > 0)
+        other = 1.0 - torch.eye(L, dtype=dt, device=dev).view(1, L, 1, 1, L, 1)
+        return (inside * other * present[:, None, None, None, :, :]).sum(-2)
+
+    def visible(x, y, frac, margin=0.15):
+        """1 where no known obstacle stands in front of the point."""
+        if occluder_depth is None:
+            return 1.0
+        z = z0 + frac * (z1 - z0)
+        return (gather_nearest(occluder_depth, x, y, cam, float("inf")) > z - margin).to(dt)
+
     if pixel:
         along, across = lattice_coordinates(n_along, n_across, dt, dev)
-        x, y, area = capsule_lattice(ax, ay, bx, by, r0, r1, along.view(-1, 1, 1), across.view(-1, 1), n_along, n_across)
+        x, y, area, frac = capsule_lattice(ax, ay, bx, by, r0, r1, along.view(-1, 1, 1), across.view(-1, 1), n_along, n_across)
         sil = gather_nearest(silhouette, x, y, cam, 0.0)
         aw = area * w  # (V, L, A, 1, P)
+        if occluder_depth is not None:
+            aw = aw * visible(x, y, frac)  # (V, L, A, C, P)
+        if union:
+            aw = aw / (1.0 + covered(x, y, 0.0))  # (V, L, A, C, P)
+        if aw.shape[3] == n_across:
+            A = aw.sum((1, 2, 3))
+        else:
+            A = aw.sum((1, 2, 3)) * n_across
         I = (sil * aw).sum((1, 2, 3))
-        A = aw.sum((1, 2, 3)) * n_across
         N = (A + silhouette_area[:, None] - 2.0 * I).clamp_min(0.0)
         p = (I / (N + 1.0)).t()
     if chamfer:
         t_out, _ = lattice_coordinates(n_outline, 1, dt, dev)
         sides = torch.tensor([1.0, -1.0], dtype=dt, device=dev)
-        x, y, _ = capsule_lattice(ax, ay, bx, by, r0, r1, t_out.view(1, -1, 1), sides.view(-1, 1, 1), n_outline, 1)
+        x, y, _, frac = capsule_lattice(ax, ay, bx, by, r0, r1, t_out.view(1, -1, 1), sides.view(-1, 1, 1), n_outline, 1)
         d = gather_nearest(distance, x, y, cam, max_distance)  # (V, L, 2, T, P)
-        n = w.sum((1, 2, 3)) * (2 * n_outline)
-        q = (-(d * w).sum((1, 2, 3)) / n.clamp_min(1.0)).t()
+        ow = w.expand_as(d)
+        if occluder_depth is not None:
+            ow = ow * visible(x, y, frac)
+        if union:
+            ow = ow * (covered(x, y, 1.0) == 0)
+        q = (-(d * ow).sum((1, 2, 3)) / ow.sum((1, 2, 3)).clamp_min(1.0)).t()
     return p, q
 
 

@@ -7,6 +7,7 @@ at) to log-weight increments ``(P,)``.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -83,6 +84,8 @@ class FrameMaps:
         max_distance: the distance given to outline points off the image.
         camera_weight: ``(V,)`` 1 for cameras that take part this frame, 0 for
             dropped ones (their scores are flat).
+        occluder_depth: ``(V, 1, H, W)`` camera depth of known obstacles (inf
+            where none), or None: model points behind them are left out.
     """
 
     cameras: Cameras
@@ -91,15 +94,17 @@ class FrameMaps:
     silhouette_area: torch.Tensor
     max_distance: float
     camera_weight: torch.Tensor | None = None
+    occluder_depth: torch.Tensor | None = None
 
     @classmethod
-    def from_observations(cls, obs, cameras: Cameras, camera_weight=None) -> "FrameMaps":
+    def from_observations(cls, obs, cameras: Cameras, camera_weight=None, occluder_depth=None, max_distance=None) -> "FrameMaps":
         sil = obs.silhouette
         dist = obs.distance
         area = getattr(obs, "silhouette_area", None)
         if area is None:
             area = sil.sum((1, 2, 3))
-        return cls(cameras, sil, dist, area, float(dist.amax()), camera_weight)
+        md = float(dist.amax()) if max_distance is None else float(max_distance)
+        return cls(cameras, sil, dist, area, md, camera_weight, occluder_depth)
 
 
 class Likelihood(nn.Module):
@@ -114,6 +119,11 @@ class Likelihood(nn.Module):
         lookup: ``"nearest"`` or ``"bilinear"`` (sample path only).
         n_along, n_across, n_outline: sample lattice per part.
         sigma: soft-silhouette edge width in pixels (dense path).
+        union: score the union of the parts (overlaps counted once, hidden
+            outline points left out), as a renderer would; sample path with
+            nearest lookups only.
+        profile: accumulate seconds per stage (kinematics, projection, scores)
+            in ``timings`` (synchronising CUDA when ``device_sync`` is set).
         compile: run the sample path through ``torch.compile`` (one graph for
             every partial body; the first call compiles, tens of seconds).
     """
@@ -122,18 +132,24 @@ class Likelihood(nn.Module):
         self,
         body: BodyModel,
         scores: str = "PCO",
-        T_P: float = 0.02,
+        T_P: float = 0.3,
         T_C: float = 1.0,
         T_O: float = 0.05,
         path: str = "samples",
         lookup: str = "nearest",
-        n_along: int = 8,
-        n_across: int = 4,
-        n_outline: int = 8,
+        n_along: int = 6,
+        n_across: int = 3,
+        n_outline: int = 6,
         sigma: float = 0.5,
         compile: bool = False,
+        union: bool = True,
+        profile: bool = False,
     ):
         super().__init__()
+        self.union = bool(union)
+        self.profile = bool(profile) and not compile  # compiled stages are one kernel: no split
+        self.device_sync = False
+        self.timings: dict[str, float] = {}
         self.body = body
         self.selected = parse_scores(scores)
         if path not in ("samples", "dense"):
@@ -153,18 +169,33 @@ class Likelihood(nn.Module):
         self._project = wrap(self._project_impl)
         self._sample = wrap(self._sample_impl)
 
-    def _project_impl(self, q, cameras):
-        """Poses -> capsules ``(6, V, L, P)`` (end points, pixel radii) and validity ``(V, L, P)``."""
-        kin = self.body(q)
-        proj = project_parts(kin.axes, kin.radii, cameras)
-        e, r = proj.ends, proj.radii
-        caps = torch.stack([e[..., 0, 0], e[..., 0, 1], e[..., 1, 0], e[..., 1, 1], r[..., 0], r[..., 1]])
-        return caps.permute(0, 2, 3, 1).contiguous(), proj.valid.permute(1, 2, 0).contiguous()
+    def _tick(self, stage: str, t0: float) -> float:
+        """With ``profile``, add the time since ``t0`` to ``timings[stage]``; returns now."""
+        if self.device_sync:
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + t - t0
+        return t
 
-    def _sample_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance):
+    def _project_impl(self, q, cameras):
+        """Poses -> capsules ``(8, V, L, P)`` (end points, pixel radii, depths) and validity ``(V, L, P)``."""
+        t = time.perf_counter() if self.profile else 0.0
+        kin = self.body(q)
+        if self.profile:
+            t = self._tick("kinematics", t)
+        proj = project_parts(kin.axes, kin.radii, cameras)
+        e, r, z = proj.ends, proj.radii, proj.depth
+        caps = torch.stack([e[..., 0, 0], e[..., 0, 1], e[..., 1, 0], e[..., 1, 1], r[..., 0], r[..., 1], z[..., 0], z[..., 1]])
+        out = caps.permute(0, 2, 3, 1).contiguous(), proj.valid.permute(1, 2, 0).contiguous()
+        if self.profile:
+            self._tick("projection", t)
+        return out
+
+    def _sample_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders):
         return lattice_scores(
             caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance,
-            self.n_along, self.n_across, self.n_outline, "P" in self.selected, "C" in self.selected,
+            self.n_along, self.n_across, self.n_outline, "P" in self.selected, "C" in self.selected, self.union,
+            occluders,
         )  # fmt: skip
 
     def _sample_bilinear(self, q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance):
@@ -175,12 +206,17 @@ class Likelihood(nn.Module):
             "P" in self.selected, "C" in self.selected, "bilinear",
         )  # fmt: skip
 
-    def _image_kernel(self, q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance):
+    def _image_kernel(self, q, part_weight, maps: "FrameMaps"):
         """FK -> projection -> sample lattice -> P and C."""
+        args = (maps.silhouette, maps.silhouette_area, maps.distance, maps.max_distance)
         if self.lookup == "bilinear":
-            return self._sample_bilinear(q, part_weight, cameras, silhouette, silhouette_area, distance, max_distance)
-        caps, valid = self._project(q, cameras)
-        return self._sample(caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance)
+            return self._sample_bilinear(q, part_weight, maps.cameras, *args)
+        caps, valid = self._project(q, maps.cameras)
+        t = time.perf_counter() if self.profile else 0.0
+        out = self._sample(caps, valid, part_weight, *args, maps.occluder_depth)
+        if self.profile:
+            self._tick("scores", t)
+        return out
 
     def part_weight(self, parts) -> torch.Tensor:
         """``(L,)`` 1 for the selected parts (all when ``parts`` is None), cached per selection."""
@@ -213,10 +249,7 @@ class Likelihood(nn.Module):
         need_image = any(s in self.selected for s in "PC")
         if need_image:
             if self.path == "samples":
-                p, c = self._image_kernel(
-                    q, self.part_weight(parts), maps.cameras, maps.silhouette, maps.silhouette_area,
-                    maps.distance, maps.max_distance,
-                )  # fmt: skip
+                p, c = self._image_kernel(q, self.part_weight(parts), maps)
                 if p is not None:
                     out["P"] = p
                 if c is not None:

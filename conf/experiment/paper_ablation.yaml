@@ -1,0 +1,31 @@
+# @package _global_
+# The paper's Tables I-III: scores {PCO, PC, PO} x diffusion {adaptive (Ad), static (Sd)}
+# x seeds {0, 1, 2} on the embedded default scene (18 jobs).
+#   mocap-track experiment=paper_ablation                      # serial
+#   mocap-track experiment=paper_ablation hydra/launcher=joblib hydra.launcher.n_jobs=2 device.threads=1
+#   mocap-report outputs/sweeps/paper_ablation                  # the tables
+# A rerun resumes: jobs whose folder holds complete results of the same config are skipped.
+defaults:
+  - override /capture: default
+  - override /body: paper8
+  - override /scores: PCO
+  - override /diffusion: adaptive
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: outputs/sweeps/paper_ablation
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [experiment, resume, device.threads, output.progress, output.plots, output.overlay_every, hydra.launcher.n_jobs]
+  sweeper:
+    params:
+      scores: PCO,PC,PO
+      diffusion: adaptive,static
+      seed: 0,1,2
+
+output:
+  overlay_every: 0
+  progress: false
