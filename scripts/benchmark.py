@@ -1,0 +1,265 @@
+#!/usr/bin/env python
+"""Speed of mocap_torch: likelihood throughput, tracking frame rate, scaling, memory.
+
+    python scripts/benchmark.py                       # everything, a table on stdout
+    python scripts/benchmark.py --json bench.json     # and the figures as JSON
+    python scripts/benchmark.py --only likelihood --compile
+
+Sections:
+
+- likelihood: particle-camera evaluations per second of P + C, whole body, the
+  ``full`` model, on ``../shared/data/sequenceB_1`` (four real 640x480 images
+  and masks; observation maps precomputed at half resolution), for 1,000,
+  4,000 and 20,000 particles, with 1 and 2 CPU threads (and CUDA when there is
+  one); eager and, with ``--compile``, torch.compile'd.
+- tracking: frames per second end to end (observations included) on the
+  default scene at 640x480 input, PCO + Ad (50) and PCO + Sd (200), and the
+  split of a frame's time by stage.
+- scaling: how the likelihood's time grows with particles, cameras, image size.
+- memory: peak resident memory of tracking runs of growing length.
+
+Every figure is measured here, on this machine, and printed with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data" / "sequenceB_1"
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "python": platform.python_version(),
+        "load_average": os.getloadavg()[0],
+    }
+
+
+def _time(fn, min_s: float = 1.0, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    if torch.cuda.is_available():
+        torch.cuda.synchronize()
+    n, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        n += 1
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        el = time.perf_counter() - t0
+        if el >= min_s and n >= 3:
+            return el / n
+
+
+def _sequence_maps(device, scale=0.5, views=None):
+    from mocap_torch.capture import load_capture
+    from mocap_torch.observe import ObservationModel
+    from mocap_torch.scores import FrameMaps
+
+    cap = load_capture(SHARED)
+    obs = ObservationModel(scale=scale)(cap.frame(0, device=device), cap.mask(0, device=device))
+    cams = cap.cameras(device=device).scaled(obs.scale)
+    maps = FrameMaps.from_observations(obs, cams)
+    if views is not None and views != len(cams):
+        # more (or fewer) cameras: repeat the four real ones
+        idx = [i % len(cams) for i in range(views)]
+        c = cams.select(idx)
+        maps = FrameMaps(c, maps.silhouette[idx], maps.distance[idx], maps.silhouette_area[idx], maps.max_distance)
+    return maps
+
+
+def _poses(body, n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    q = body.zero_pose(n).cpu()
+    q[:, 0], q[:, 1], q[:, 2] = 0.1347, 0.9401, 0.8673
+    q = q + 0.05 * torch.randn(n, body.D, generator=g)
+    return body.clamp(q.to(body.device))
+
+
+def bench_likelihood(args) -> list[dict]:
+    from mocap_torch.body import load_body
+    from mocap_torch.scores import Likelihood
+
+    rows = []
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for device in devices:
+        maps = _sequence_maps(device)
+        body = load_body("full", device=device)
+        for compiled in [False] + ([True] if args.compile else []):
+            for union in (False, True):
+                lik = Likelihood(body, "PC", union=union, compile=compiled)
+                for threads in ([1, 2] if device == "cpu" else [torch.get_num_threads()]):
+                    torch.set_num_threads(threads)
+                    for n in args.particles:
+                        q = _poses(body, n)
+                        with torch.no_grad():
+                            dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s)
+                        row = {
+                            "particles": n, "threads": threads, "device": device, "compiled": compiled,
+                            "union": union, "evals_per_s": n * len(maps.cameras) / dt, "ms_per_call": dt * 1e3,
+                        }  # fmt: skip
+                        rows.append(row)
+                        print(
+                            f"  likelihood {device:4} threads={threads} compiled={compiled!s:5} union={union!s:5} "
+                            f"P={n:6d}: {row['evals_per_s']:12,.0f} evals/s ({dt * 1e3:8.2f} ms)",
+                            flush=True,
+                        )
+    torch.set_num_threads(args.threads)
+    return rows
+
+
+def bench_tracking(args) -> tuple[list[dict], list[dict]]:
+    """End-to-end frame rate of mocap-track on the default scene, by stage."""
+    from hydra import compose, initialize_config_dir
+
+    from mocap_torch.config import register
+    from mocap_torch.paths import config_dir
+    from mocap_torch.track import run
+
+    register()
+    rows = []
+    frames = args.frames
+    for scores, diffusion, particles in (("PCO", "adaptive", 50), ("PCO", "static", 200)):
+        over = [
+            f"scores={scores}", f"diffusion={diffusion}", f"diffusion.particles={particles}",
+            f"capture.frames={frames}", "output.overlay_every=0", "output.plots=false", "output.progress=false",
+            f"device.threads={args.threads}", "likelihood.profile=true",
+        ]  # fmt: skip
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            cfg = compose(config_name="track", overrides=over)
+        out = Path(args.workdir) / f"track_{scores}_{diffusion}"
+        summary = run(cfg, out)
+        info = json.loads((out / "run.json").read_text())
+        st = info["stage_s"]
+        n = summary["frames"]
+        split = {k: 1e3 * v / n for k, v in st.items() if v > 0}
+        row = {"scores": scores, "diffusion": diffusion, "particles": particles, "fps": summary["fps"], "frames": n, "ms_per_frame": split}
+        rows.append(row)
+        print(f"  tracking {scores} {diffusion:8} {particles:4d} particles: {summary['fps']:6.1f} frames/s; ms/frame " + ", ".join(f"{k} {v:.1f}" for k, v in split.items()), flush=True)
+    return rows
+
+
+def bench_scaling(args) -> list[dict]:
+    from mocap_torch.body import load_body
+    from mocap_torch.scores import Likelihood
+
+    rows = []
+    torch.set_num_threads(args.threads)
+    body = load_body("full")
+    lik = Likelihood(body, "PC")
+    base = _sequence_maps("cpu")
+
+    def one(kind, value, maps, n):
+        q = _poses(body, n)
+        with torch.no_grad():
+            dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s / 2)
+        rows.append({"axis": kind, "value": value, "particles": n, "cameras": len(maps.cameras), "ms": dt * 1e3})
+        print(f"  scaling {kind:9} {value!s:>9}: {dt * 1e3:9.2f} ms", flush=True)
+
+    for n in (50, 200, 1000, 4000, 20000):
+        one("particles", n, base, n)
+    for v in (1, 2, 4, 8):
+        one("cameras", v, _sequence_maps("cpu", views=v), 1000)
+    for scale, label in ((0.25, "160x120"), (0.5, "320x240"), (1.0, "640x480"), (2.0, "1280x960")):
+        if scale <= 1.0:
+            maps = _sequence_maps("cpu", scale=scale)
+        else:  # upsample the full-resolution maps
+            from mocap_torch.scores import FrameMaps
+
+            m = _sequence_maps("cpu", scale=1.0)
+            up = lambda x: torch.nn.functional.interpolate(x, scale_factor=2, mode="nearest")  # noqa: E731
+            maps = FrameMaps(m.cameras.scaled(2.0), up(m.silhouette), up(m.distance) * 2, m.silhouette_area * 4, m.max_distance * 2)
+        one("image", label, maps, 1000)
+    return rows
+
+
+def bench_memory(args) -> list[dict]:
+    """Peak resident memory of tracking runs of growing length (separate processes)."""
+    rows = []
+    for frames in args.memory_frames:
+        code = (
+            "import resource, sys\n"
+            "from hydra import compose, initialize_config_dir\n"
+            "from mocap_torch.config import register\n"
+            "from mocap_torch.paths import config_dir\n"
+            "from mocap_torch.track import run\n"
+            "register()\n"
+            "with initialize_config_dir(config_dir=str(config_dir()), version_base='1.3'):\n"
+            f"    cfg = compose(config_name='track', overrides=['capture.frames={frames}', 'output.overlay_every=0', 'output.plots=false', 'output.progress=false'])\n"
+            f"run(cfg, sys.argv[1])\n"
+            "print('PEAK_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        )
+        out = Path(args.workdir) / f"memory_{frames}"
+        r = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True)
+        peak = next((int(line.split()[1]) for line in r.stdout.splitlines() if line.startswith("PEAK_KB")), None)
+        rows.append({"frames": frames, "peak_mb": None if peak is None else peak / 1024})
+        print(f"  memory {frames:5d} frames: peak {rows[-1]['peak_mb'] or float('nan'):.0f} MB", flush=True)
+        if peak is None:
+            print(r.stderr[-2000:])
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    ap.add_argument("--only", nargs="+", choices=["likelihood", "tracking", "scaling", "memory"])
+    ap.add_argument("--particles", type=int, nargs="+", default=[1000, 4000, 20000])
+    ap.add_argument("--compile", action="store_true", help="also measure the torch.compile'd likelihood")
+    ap.add_argument("--threads", type=int, default=2, help="CPU threads for tracking and scaling")
+    ap.add_argument("--frames", type=int, default=150, help="frames of the default scene to track")
+    ap.add_argument("--memory-frames", type=int, nargs="+", default=[60, 300])
+    ap.add_argument("--min-s", type=float, default=1.5, help="seconds per likelihood measurement")
+    ap.add_argument("--workdir", default="/tmp/mocap_torch_benchmark")
+    args = ap.parse_args(argv)
+    Path(args.workdir).mkdir(parents=True, exist_ok=True)
+    if not SHARED.is_dir() and (args.only is None or {"likelihood", "scaling"} & set(args.only)):
+        print(f"benchmark: {SHARED} not found (the likelihood and scaling sections need sequenceB_1)", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    result = {"machine": machine()}
+    print("machine: " + ", ".join(f"{k}={v}" for k, v in result["machine"].items()), flush=True)
+    todo = args.only or ["likelihood", "tracking", "scaling", "memory"]
+    if "likelihood" in todo:
+        print("likelihood throughput (full model, P + C, sequenceB_1, 4 cameras at 320x240):")
+        result["likelihood"] = bench_likelihood(args)
+    if "tracking" in todo:
+        print("tracking (default scene, 640x480 input):")
+        result["tracking"] = bench_tracking(args)
+    if "scaling" in todo:
+        print(f"scaling (full model, P + C, {args.threads} threads):")
+        result["scaling"] = bench_scaling(args)
+    if "memory" in todo:
+        print("memory (default run, PCO + Ad 50):")
+        result["memory"] = bench_memory(args)
+    result["machine"]["load_average_end"] = os.getloadavg()[0]
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
