@@ -110,10 +110,14 @@ def bench_likelihood(args) -> list[dict]:
         body = load_body("full", device=device)
         for compiled in [False] + ([True] if args.compile else []):
             for union in (False, True):
+                if union and compiled:
+                    continue  # the union's pair tests are measured eager only
                 lik = Likelihood(body, "PC", union=union, compile=compiled)
                 for threads in ([1, 2] if device == "cpu" else [torch.get_num_threads()]):
                     torch.set_num_threads(threads)
                     for n in args.particles:
+                        if union and n > args.union_max:
+                            continue
                         q = _poses(body, n)
                         with torch.no_grad():
                             dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s)
@@ -197,7 +201,11 @@ def bench_scaling(args) -> list[dict]:
 
 
 def bench_memory(args) -> list[dict]:
-    """Peak resident memory of tracking runs of growing length (separate processes)."""
+    """Peak resident memory of tracking runs of growing length (separate processes).
+
+    Read from ``VmHWM`` of ``/proc/self/status``, which starts anew at exec;
+    ``ru_maxrss`` would carry over this benchmark's own peak into the child.
+    """
     rows = []
     for frames in args.memory_frames:
         code = (
@@ -210,7 +218,8 @@ def bench_memory(args) -> list[dict]:
             "with initialize_config_dir(config_dir=str(config_dir()), version_base='1.3'):\n"
             f"    cfg = compose(config_name='track', overrides=['capture.frames={frames}', 'output.overlay_every=0', 'output.plots=false', 'output.progress=false'])\n"
             f"run(cfg, sys.argv[1])\n"
-            "print('PEAK_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]\n"
+            "print('PEAK_KB', int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
         )
         out = Path(args.workdir) / f"memory_{frames}"
         r = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True)
@@ -228,6 +237,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+", choices=["likelihood", "tracking", "scaling", "memory"])
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 4000, 20000])
     ap.add_argument("--compile", action="store_true", help="also measure the torch.compile'd likelihood")
+    ap.add_argument("--union-max", type=int, default=4000, help="largest particle count measured with likelihood.union (slow)")
     ap.add_argument("--threads", type=int, default=2, help="CPU threads for tracking and scaling")
     ap.add_argument("--frames", type=int, default=150, help="frames of the default scene to track")
     ap.add_argument("--memory-frames", type=int, nargs="+", default=[60, 300])
@@ -243,7 +253,7 @@ def main(argv=None) -> int:
     print("machine: " + ", ".join(f"{k}={v}" for k, v in result["machine"].items()), flush=True)
     todo = args.only or ["likelihood", "tracking", "scaling", "memory"]
     if "likelihood" in todo:
-        print("likelihood throughput (full model, P + C, sequenceB_1, 4 cameras at 320x240):")
+        print("likelihood throughput (full model, P + C, sequenceB_1, 4 cameras at 320x240; union=False is the paper's summed P, union=True the default):")
         result["likelihood"] = bench_likelihood(args)
     if "tracking" in todo:
         print("tracking (default scene, 640x480 input):")
