@@ -110,6 +110,7 @@ class FilterConfig:
 @dataclass
 class OutputConfig:
     overlay_every: int = 50  # draw the model over the cameras every k-th frame (0: never)
+    video: bool = False  # overlay.mp4: the model over the four views, every frame (costs ~40 ms a frame)
     plots: bool = True
     progress: bool = True
     save_particles: bool = False

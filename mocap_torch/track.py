@@ -5,7 +5,10 @@ capture.path=DIR`` for a capture folder; every choice is a Hydra override
 (see ``conf/track.yaml`` and :mod:`mocap_torch.config`). Into the run folder
 (``hydra.run.dir``) it writes:
 
-- ``trajectory.trc``: the tracked joints (OpenSim TRC, metres, Z up);
+- ``trajectory.trc``: the tracked joints (OpenSim TRC, metres, Z up), and
+  ``trajectory.c3d`` (the same in millimetres, for biomechanics tools);
+- ``overlay.mp4`` with ``output.video=true``: the model over the four views,
+  a 2x2 mosaic at half resolution, every frame;
 - ``states.csv``: per frame the pose, fit, ESS, cameras that saw the subject,
   and a ``flag`` (``ok``, ``weak``: the model explains the silhouettes poorly,
   ``unseen``: fewer than two cameras saw the subject, ``reinit``: searched anew);
@@ -187,6 +190,7 @@ def run(cfg, out_dir: str | Path) -> dict:
     overlay_dir = out / "overlays"
     every = int(cfg.output.overlay_every)
 
+    video = _VideoWriter(out / "overlay.mp4", capture.fps) if cfg.output.video else None
     poses, joints, rows = [], [], []
     t_stage = {"observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
     n = stop - start
@@ -216,6 +220,10 @@ def run(cfg, out_dir: str | Path) -> dict:
             joints.append(j.cpu())
             flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < cfg.filter.lost_fit else "ok"))
             rows.append((batch.index, res.fit, res.ess, res.seen, int(res.reinitialised), int(res.turned), flag))
+            if video is not None:
+                t2 = time.perf_counter()
+                video.add(batch, cams, body, pose)
+                t_stage["overlays"] += time.perf_counter() - t2
             if every and (len(poses) - 1) % every == 0:
                 t2 = time.perf_counter()
                 _overlay(overlay_dir, batch, cams, body, pose, truth, body.joint_names)
@@ -228,6 +236,8 @@ def run(cfg, out_dir: str | Path) -> dict:
         log.warning("interrupted after %d frames: writing what was tracked", len(poses))
     finally:
         bar.close()
+        if video is not None:
+            video.close()
     elapsed = time.perf_counter() - t_begin
     for k, v in lik.timings.items():
         t_stage[f"likelihood.{k}"] = v
@@ -240,6 +250,9 @@ def run(cfg, out_dir: str | Path) -> dict:
     fps_capture = capture.fps
     frame_numbers = np.arange(start, start + F) + 1
     write_trc(out / "trajectory.trc", Trc(list(body.joint_names), J, fps_capture, frame_numbers, (frame_numbers - 1) / fps_capture))
+    from .capture.c3d_io import write_c3d
+
+    write_c3d(out / "trajectory.c3d", list(body.joint_names), J, fps_capture)
     _write_states(out / "states.csv", body, Q, rows, fps_capture)
     tracked_fps = F / elapsed
     summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": interrupted}
@@ -293,6 +306,44 @@ def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:
         t = np.stack([truth.xyz[batch.index, truth.index(n)] if n in truth.names else np.full(3, np.nan) for n in names])
     views = draw_model(batch.images, cams, body, pose, truth=t)
     Image.fromarray(mosaic(views)).save(folder / f"frame_{batch.index:06d}.png")
+
+
+class _VideoWriter:
+    """The overlay mosaic of every frame into an mp4 (PyAV, H.264), written under a temporary name."""
+
+    def __init__(self, path: Path, fps: float, scale: float = 0.5):
+        self.path, self.fps, self.scale = path, fps, scale
+        self.tmp = path.with_name(f".{path.name}.tmp.mp4")
+        self.container = None
+        self.stream = None
+
+    def add(self, batch, cams, body, pose) -> None:
+        import av
+        import torch.nn.functional as F
+
+        from .render.draw import draw_model, mosaic
+
+        imgs = F.interpolate(batch.images.float(), scale_factor=self.scale, mode="area")
+        frame = mosaic(draw_model(imgs, cams.scaled(self.scale), body, pose))
+        if self.container is None:
+            self.container = av.open(str(self.tmp), mode="w", format="mp4")
+            from fractions import Fraction
+
+            self.stream = self.container.add_stream("libx264", rate=Fraction(self.fps).limit_denominator(1000))
+            self.stream.width, self.stream.height = frame.shape[1] // 2 * 2, frame.shape[0] // 2 * 2
+            self.stream.pix_fmt = "yuv420p"
+        frame = frame[: self.stream.height, : self.stream.width]
+        for packet in self.stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
+            self.container.mux(packet)
+
+    def close(self) -> None:
+        if self.container is None:
+            return
+        for packet in self.stream.encode():
+            self.container.mux(packet)
+        self.container.close()
+        os.replace(self.tmp, self.path)
+        self.container = None
 
 
 def _write_states(path: Path, body, Q: np.ndarray, rows, fps: float) -> None:

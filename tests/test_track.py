@@ -32,14 +32,14 @@ def _cfg(*overrides):
 @pytest.fixture(scope="module")
 def tracked(scene, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    cfg = _cfg(f"capture.path={scene}", "output.progress=false", "output.overlay_every=20")
+    cfg = _cfg(f"capture.path={scene}", "output.progress=false", "output.overlay_every=20", "output.video=true")
     summary = run(cfg, out)
     return out, summary
 
 
 def test_outputs(tracked):
     out, summary = tracked
-    for name in ("trajectory.trc", "states.csv", "metrics.json", "errors.csv", "error_over_time.png", "run.json"):
+    for name in ("trajectory.trc", "trajectory.c3d", "overlay.mp4", "states.csv", "metrics.json", "errors.csv", "error_over_time.png", "run.json"):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "overlays").iterdir()) == ["frame_000000.png", "frame_000020.png", "frame_000040.png"]
     trc = read_trc(out / "trajectory.trc")
@@ -55,6 +55,27 @@ def test_outputs(tracked):
     assert info["seed"] == 0 and info["version"] and info["complete"]
     states = (out / "states.csv").read_text().splitlines()
     assert len(states) == FRAMES + 1 and states[0].endswith("flag")
+
+
+def test_c3d_and_video_open_in_the_usual_tools(tracked):
+    import warnings
+
+    import av
+    import c3d
+
+    out, _ = tracked
+    trc = read_trc(out / "trajectory.trc")
+    with open(out / "trajectory.c3d", "rb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = c3d.Reader(fh)
+        assert [str(x).strip() for x in r.point_labels] == trc.names
+        assert r.header.frame_rate == pytest.approx(30.0)
+        frames = [p for _, p, *_ in r.read_frames(copy=True)]
+    assert len(frames) == FRAMES
+    assert np.allclose(frames[7][:, :3] / 1000.0, trc.xyz[7], atol=1e-3)  # mm, same world frame
+    with av.open(str(out / "overlay.mp4")) as v:
+        n = sum(1 for _ in v.decode(video=0))
+        assert n == FRAMES and v.streams.video[0].width == 640
 
 
 def test_tracks_the_walk(tracked):
