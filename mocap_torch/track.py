@@ -98,9 +98,20 @@ def _device(name: str) -> torch.device:
 
 
 def _atomic_json(path: Path, data) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    from .capture._io import atomic_write_text
+
+    atomic_write_text(path, json.dumps(data, indent=2))
+
+
+def _atomic_csv(path: Path, rows) -> None:
+    """Write ``rows`` (header first) as CSV through a temporary file and a rename."""
+    import io
+
+    from .capture._io import atomic_write_text
+
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(rows)
+    atomic_write_text(path, buf.getvalue())
 
 
 def _build(cfg, capture, device):
@@ -347,25 +358,23 @@ class _VideoWriter:
 
 
 def _write_states(path: Path, body, Q: np.ndarray, rows, fps: float) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["frame", "time", *body.dof_names, "fit", "ess", "cameras_seeing", "reinitialised", "turned", "flag"])
-        for q, (idx, fit, ess, seen, reinit, turned, flag) in zip(Q, rows):
-            w.writerow([idx, f"{idx / fps:.6f}", *(f"{x:.6f}" for x in q), f"{fit:.4f}", f"{ess:.2f}", seen, reinit, turned, flag])
-    os.replace(tmp, path)
+    header = ["frame", "time", *body.dof_names, "fit", "ess", "cameras_seeing", "reinitialised", "turned", "flag"]
+    body_rows = [
+        [idx, f"{idx / fps:.6f}", *(f"{x:.6f}" for x in q), f"{fit:.4f}", f"{ess:.2f}", seen, reinit, turned, flag]
+        for q, (idx, fit, ess, seen, reinit, turned, flag) in zip(Q, rows)
+    ]
+    _atomic_csv(path, [header, *body_rows])
 
 
 def _write_errors(path: Path, per_frame: dict, start: int) -> None:
     names = list(per_frame["joints_cm"])
     F = len(per_frame["joints_cm"][names[0]])
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["frame", *(f"{n}_cm" for n in names), *(f"{n}_px" for n in names)])
-        for i in range(F):
-            w.writerow([start + i, *(f"{per_frame['joints_cm'][n][i]:.3f}" for n in names), *(f"{per_frame['pixels'][n][i]:.3f}" for n in names)])
-    os.replace(tmp, path)
+    header = ["frame", *(f"{n}_cm" for n in names), *(f"{n}_px" for n in names)]
+    body_rows = [
+        [start + i, *(f"{per_frame['joints_cm'][n][i]:.3f}" for n in names), *(f"{per_frame['pixels'][n][i]:.3f}" for n in names)]
+        for i in range(F)
+    ]
+    _atomic_csv(path, [header, *body_rows])
 
 
 def _plot_errors(path: Path, per_frame: dict, occlusions, fps: float) -> None:

@@ -1,4 +1,4 @@
-"""Small helpers shared by the capture readers and writers: atomic writes and a TOML writer."""
+"""Small helpers shared by the capture readers and writers: reading with clear errors, atomic writes, a TOML writer."""
 
 from __future__ import annotations
 
@@ -19,7 +19,37 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 from ..errors import CaptureError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "toml_dumps", "load_toml"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "toml_dumps", "load_toml", "read_bytes", "finite_number", "short_repr"]
+
+
+def short_repr(x: Any) -> str:
+    """``repr(x)`` cut to 60 characters, for error messages."""
+    s = repr(x)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+def finite_number(path, where: str, x: Any) -> float:
+    """``x`` as a finite float, or a :class:`CaptureError` naming ``path`` and ``where``."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise CaptureError(path, f"{where} must be a number, got {type(x).__name__} {short_repr(x)}")
+    try:
+        f = float(x)
+    except OverflowError:
+        raise CaptureError(path, f"{where} is out of range") from None
+    if not math.isfinite(f):
+        raise CaptureError(path, f"{where} is not finite ({f})")
+    return f
+
+
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The file's bytes; missing or unreadable is a :class:`CaptureError`."""
+    path = Path(path)
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise CaptureError(path, "file not found") from None
+    except OSError as e:
+        raise CaptureError(path, f"cannot read the file ({e.strerror or e})") from None
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
@@ -52,12 +82,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 def load_toml(path: str | os.PathLike) -> dict:
     """Parse a TOML file; any problem (missing, unreadable, not UTF-8, not TOML) is a :class:`CaptureError`."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise CaptureError(path, "file not found") from None
-    except OSError as e:
-        raise CaptureError(path, f"cannot read the file ({e.strerror or e})") from None
+    raw = read_bytes(path)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:

@@ -7,11 +7,12 @@ treat as missing.
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
+
+from ._io import atomic_write_bytes
 
 __all__ = ["write_c3d"]
 
@@ -34,14 +35,6 @@ def write_c3d(path: str | os.PathLike, names, xyz: np.ndarray, rate: float) -> N
         pts[:, :3] = np.where(known[:, None], frame * 1000.0, 0.0)
         pts[:, 3] = np.where(known, 0.0, -1.0)  # residual: -1 = missing
         writer.add_frames([(pts, empty)])
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            writer.write(fh)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    writer.write(buf)
+    atomic_write_bytes(path, buf.getvalue())

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from ..errors import CaptureError
-from ._io import atomic_write_text, load_toml, toml_dumps
+from ._io import atomic_write_text, finite_number as _number, load_toml, short_repr as _short, toml_dumps
 
 __all__ = ["CameraCalibration", "read_calibration", "write_calibration"]
 
@@ -44,23 +43,6 @@ class CameraCalibration:
     @property
     def height(self) -> int:
         return int(round(self.size[1]))
-
-
-def _number(path, where: str, x: Any) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise CaptureError(path, f"{where} must be a number, got {type(x).__name__} {_short(x)}")
-    try:
-        f = float(x)
-    except OverflowError:
-        raise CaptureError(path, f"{where} is out of range") from None
-    if not math.isfinite(f):
-        raise CaptureError(path, f"{where} is not finite ({f})")
-    return f
-
-
-def _short(x: Any) -> str:
-    s = repr(x)
-    return s if len(s) <= 60 else s[:57] + "..."
 
 
 def _vector(path, where: str, x: Any, lengths: tuple[int, ...]) -> list[float]:

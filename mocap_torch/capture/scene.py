@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CaptureError
-from ._io import atomic_write_text, load_toml, toml_dumps
+from ._io import atomic_write_text, finite_number as _num, load_toml, toml_dumps
 
 __all__ = ["Obstacle", "Occlusion", "Scene", "read_scene", "write_scene"]
 
@@ -45,18 +45,6 @@ class Scene:
     obstacles: list[Obstacle] = field(default_factory=list)
     occlusions: list[Occlusion] = field(default_factory=list)
     extra: dict = field(default_factory=dict)
-
-
-def _num(path, where, x) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise CaptureError(path, f"{where} must be a number, got {x!r}"[:200])
-    try:
-        f = float(x)
-    except OverflowError:
-        raise CaptureError(path, f"{where} is out of range") from None
-    if not math.isfinite(f):
-        raise CaptureError(path, f"{where} is not finite ({f})")
-    return f
 
 
 def _int(path, where, x) -> int:

@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import CaptureError
-from ._io import atomic_write_text
+from ._io import atomic_write_text, read_bytes
 
 __all__ = ["Trc", "read_trc", "write_trc"]
 
@@ -127,12 +127,7 @@ def read_trc(path: str | os.PathLike, to_metres: bool = True) -> Trc:
         CaptureError: naming the file and line of a broken header or data row.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise CaptureError(path, "file not found") from None
-    except OSError as e:
-        raise CaptureError(path, f"cannot read the file ({e.strerror or e})") from None
+    raw = read_bytes(path)
     if b"\0" in raw:
         raise CaptureError(path, "not a TRC file (binary data)")
     try:

@@ -15,7 +15,7 @@ from torch import nn
 
 from ..body import BodyModel
 from ..cameras import Cameras
-from ..render.raster import ProjectedParts, project_parts, sample_points, soft_outline, soft_silhouette
+from ..render.raster import project_parts, sample_points, soft_outline, soft_silhouette
 from .functional import (
     chamfer_score,
     chamfer_score_dense,
