@@ -97,16 +97,32 @@ def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
 
 
 def _fill_image(out: torch.Tensor, arr: np.ndarray) -> torch.Tensor:
-    """Write image ``arr`` into ``out (C, H, W)`` float32 in [0, 1]: C = 3 (rgb) or 1 (grey, BT.601 luma)."""
-    t = torch.from_numpy(np.ascontiguousarray(arr)).to(out.device)
-    t = t[None] if t.ndim == 2 else t.permute(2, 0, 1)
-    if t.shape[0] == 3 and out.shape[0] == 1:
-        w = torch.tensor(_LUMA, dtype=out.dtype, device=out.device)
-        torch.sum(t.to(out.dtype) * w[:, None, None], 0, out=out[0])
-    else:
+    """Write image ``arr`` into ``out (C, H, W)`` float32 in [0, 1]: C = 3 (rgb) or 1 (grey, BT.601 luma).
+
+    Runs in the decoding threads, so the conversion is done in numpy (single
+    threaded) for CPU tensors: a torch operation in a foreign thread starts an
+    OpenMP team of its own there, whose idle spinning slows the main thread's
+    parallel work several times over. A CUDA tensor gets the raw array
+    uploaded and converted on the device.
+    """
+    a = arr[..., None] if arr.ndim == 2 else arr  # (H, W, c)
+    if out.device.type != "cpu":
+        t = torch.from_numpy(np.ascontiguousarray(a)).to(out.device, non_blocking=False).permute(2, 0, 1)
+        if t.shape[0] == 3 and out.shape[0] == 1:
+            w = torch.tensor(_LUMA, dtype=out.dtype, device=out.device)
+            t = (t.to(out.dtype) * w[:, None, None]).sum(0, keepdim=True)
         out.copy_(t.expand_as(out))
-    if t.dtype == torch.uint8:
-        out.div_(255.0)
+        if arr.dtype == np.uint8:
+            out.div_(255.0)
+        return out
+    o = out.numpy()  # shares memory with out
+    if a.shape[-1] == 3 and out.shape[0] == 1:
+        g = a.astype(np.float32) @ np.asarray(_LUMA, dtype=np.float32)
+        o[0] = g
+    else:
+        o[...] = np.moveaxis(a, -1, 0)
+    if arr.dtype == np.uint8:
+        np.multiply(o, np.float32(1.0 / 255.0), out=o)
     return out
 
 
@@ -115,7 +131,10 @@ def _fill_mask(out: torch.Tensor, arr: np.ndarray) -> torch.Tensor:
     fg = arr > 127 if arr.dtype == np.uint8 else arr > 127.0 / 255.0
     if fg.ndim == 3:
         fg = fg.any(-1)
-    out[0].copy_(torch.from_numpy(fg).to(out.device))
+    if out.device.type == "cpu":
+        out.numpy()[0] = fg  # numpy, not torch, in the decoding threads (see _fill_image)
+    else:
+        out[0].copy_(torch.from_numpy(fg).to(out.device))
     return out
 
 
