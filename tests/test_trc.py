@@ -34,7 +34,7 @@ def test_round_trip(tmp_path):
     np.testing.assert_allclose(back.times, np.arange(5) / 30.0, atol=1e-6)
     np.testing.assert_array_equal(np.isnan(back.xyz), np.isnan(trc.xyz))
     np.testing.assert_array_equal(back.xyz[~np.isnan(back.xyz)], trc.xyz[~np.isnan(trc.xyz)])  # full precision
-    assert not list(tmp_path.glob(".*tmp"))  # atomic write leaves no temp file
+    assert not list(tmp_path.glob(".*.tmp*"))  # atomic write leaves no temp file
 
 
 def test_written_layout(tmp_path):

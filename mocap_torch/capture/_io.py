@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import math
 import os
 import re
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import IO, Any, Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -19,7 +20,18 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 from ..errors import CaptureError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "toml_dumps", "load_toml", "read_bytes", "finite_number", "short_repr"]
+__all__ = [
+    "atomic_path",
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "toml_dumps",
+    "load_toml",
+    "read_bytes",
+    "finite_number",
+    "check_finite",
+    "short_repr",
+]
 
 
 def short_repr(x: Any) -> str:
@@ -51,16 +63,26 @@ def read_bytes(path: str | os.PathLike) -> bytes:
     except OSError as e:
         raise CaptureError(path, f"cannot read the file ({e.strerror or e})") from None
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, sync: bool = True) -> Iterator[Path]:
+    """A temporary path next to ``path`` (same suffix, so tools that guess the format from it still do)
+    that becomes ``path`` by ``os.replace`` when the block ends without an exception, and is removed otherwise.
+
+    For writers that want a file name (PyAV, matplotlib). A reader never sees a half-written
+    ``path``: the old file or the new one, whole; with ``sync`` the data is on disk before the
+    rename, so that holds across a crash of the machine too.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        yield tmp
+        if sync:
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
         try:
             mode = path.stat().st_mode & 0o777
         except OSError:
@@ -75,8 +97,44 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any], sync: bool = True) -> None:
+    """Call ``write(file)`` on a temporary binary file next to ``path``, then rename it to ``path``.
+
+    E.g. ``atomic_write(p, lambda f: image.save(f, format="PNG"))``; ``sync`` as :func:`atomic_path`.
+    """
+    with atomic_path(path, sync) as tmp:
+        with open(tmp, "wb") as f:
+            write(f)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    atomic_write(path, lambda f: f.write(data))
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def check_finite(path, data: Any, where: str = "") -> None:
+    """Raise a :class:`CaptureError` naming the first non-finite float (NaN, inf) anywhere in parsed TOML ``data``.
+
+    ``where`` prefixes the dotted key in the message (``"camera [cam1] key "`` gives
+    ``camera [cam1] key 'rotation[1]' is not finite (nan)``).
+    """
+
+    def walk(x: Any, key: str) -> None:
+        if isinstance(x, float):
+            if not math.isfinite(x):
+                raise CaptureError(path, f"{where}key '{key}' is not finite ({x})")
+        elif isinstance(x, Mapping):
+            for k, v in x.items():
+                walk(v, f"{key}.{k}" if key else str(k))
+        elif isinstance(x, (list, tuple)):
+            for i, v in enumerate(x):
+                walk(v, f"{key}[{i}]")
+
+    walk(data, "")
 
 
 def load_toml(path: str | os.PathLike) -> dict:

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from ..errors import CaptureError
-from ._io import atomic_write_text, finite_number as _number, load_toml, short_repr as _short, toml_dumps
+from ._io import atomic_write_text, check_finite, finite_number as _number, load_toml, short_repr as _short, toml_dumps
 
 __all__ = ["CameraCalibration", "read_calibration", "write_calibration"]
 
@@ -82,6 +82,7 @@ def _camera(path: Path, table: str, d: Mapping) -> CameraCalibration:
     fisheye = d.get("fisheye", False)
     if not isinstance(fisheye, bool):
         raise CaptureError(path, f"{where} key 'fisheye' must be true or false, got {_short(fisheye)}")
+    check_finite(path, d, f"{where} ")  # the keys the tracker does not read, too: NaN anywhere is an error
     return CameraCalibration(name, (size[0], size[1]), matrix, dist, rot, trans, fisheye)
 
 

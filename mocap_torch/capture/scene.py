@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CaptureError
-from ._io import atomic_write_text, finite_number as _num, load_toml, toml_dumps
+from ._io import atomic_write_text, check_finite, finite_number as _num, load_toml, toml_dumps
 
 __all__ = ["Obstacle", "Occlusion", "Scene", "read_scene", "write_scene"]
 
@@ -45,6 +45,7 @@ class Scene:
     obstacles: list[Obstacle] = field(default_factory=list)
     occlusions: list[Occlusion] = field(default_factory=list)
     extra: dict = field(default_factory=dict)
+    fps_given: bool = field(default=False, compare=False, repr=False)  # scene.toml had an ``fps`` key
 
 
 def _int(path, where, x) -> int:
@@ -121,7 +122,8 @@ def read_scene(path: str | os.PathLike, n_frames: int | None = None) -> Scene:
         if n_frames is not None and end > n_frames:
             raise CaptureError(path, f"{where}: end={end} is past the capture's {n_frames} frames")
         occlusions.append(Occlusion(start, end))
-    return Scene(fps, height, obstacles, occlusions, extra)
+    check_finite(path, data)  # the keys the tracker does not read, too: NaN anywhere is an error
+    return Scene(fps, height, obstacles, occlusions, extra, fps_given="fps" in data)
 
 
 def write_scene(path: str | os.PathLike, scene: Scene) -> None:
