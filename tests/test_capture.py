@@ -1,6 +1,7 @@
 """The capture folder: calibration, scene, loading sequenceB_1, writing and reading back, videos, errors."""
 
 import math
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -325,17 +326,24 @@ def test_writer_checks(tmp_path):
 
 
 # ----------------------------------------------------------------------------- videos
-def write_video(path: Path, frames: np.ndarray, codec: str) -> None:
+def write_video(path: Path, frames: np.ndarray, codec: str, rate: int = 30, skip=()) -> None:
+    """Encode ``frames (N, H, W, 3)``; the frames in ``skip`` are left out with their timestamps (a camera that dropped them)."""
+    from fractions import Fraction
+
     import av
 
     with av.open(str(path), "w") as c:
-        s = c.add_stream(codec, rate=30)
+        s = c.add_stream(codec, rate=rate)
         s.width, s.height = frames.shape[2], frames.shape[1]
         s.pix_fmt = {"libx264rgb": "rgb24", "ffv1": "bgr0"}.get(codec, "yuv444p")
         if "264" in codec:
             s.options = {"qp": "0", "preset": "ultrafast"}
-        for a in frames:
-            for pk in s.encode(av.VideoFrame.from_ndarray(a, format="rgb24")):
+        for i, a in enumerate(frames):
+            if i in skip:
+                continue
+            f = av.VideoFrame.from_ndarray(a, format="rgb24")
+            f.pts, f.time_base = i, Fraction(1, rate)
+            for pk in s.encode(f):
                 c.mux(pk)
         for pk in s.encode():
             c.mux(pk)
@@ -403,15 +411,83 @@ def test_video_errors(tmp_path):
     write_video(root / "videos" / "cam1.mp4", np.zeros((4, H, W, 3), np.uint8), codec)
     with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: missing video for camera 'cam2'"):
         load_capture(root)
-    write_video(root / "videos" / "cam2.mp4", np.zeros((5, H, W, 3), np.uint8), codec)
-    with pytest.raises(CaptureError, match=r"videos: cameras have different frame counts: cam1 has 4, cam2 has 5"):
-        load_capture(root)
     (root / "videos" / "cam2.mp4").write_bytes(b"garbage" * 100)
     with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: cannot read the video"):
         load_capture(root)
     write_video(root / "videos" / "cam2.mp4", np.zeros((4, 2 * H, 2 * W, 3), np.uint8), codec)
     with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: video is 64x48 but calibration.toml says 32x24"):
         load_capture(root)
+    write_video(root / "videos" / "cam2.mp4", np.zeros((4, H, W, 3), np.uint8), codec)
+    data = (root / "videos" / "cam2.mp4").read_bytes()
+    (root / "videos" / "cam2.mp4").write_bytes(data[: len(data) // 2])  # the index (moov) is at the end: cut off
+    with pytest.raises(CaptureError, match=r"videos/cam2\.mp4: cannot read the video") as e:
+        load_capture(root)
+    assert "\n" not in str(e.value)
+
+
+def _video_capture(root: Path, n: int, rate: int = 30, skip=None, lengths=None) -> np.ndarray:
+    """A 2-camera video capture whose frame ``i`` of camera ``v`` is flat grey ``8 * i + 3 * v + 20``, plus a stripe."""
+    codec = _codec("libx264rgb")
+    frames = np.zeros((V, n, H, W, 3), np.uint8)
+    for v in range(V):
+        for i in range(n):
+            frames[v, i] = 8 * i + 3 * v + 20
+            frames[v, i, :, : W // 2] = 200  # not a blank frame
+    (root / "videos").mkdir(parents=True)
+    write_calibration(root / "calibration.toml", make_calibs())
+    for v in range(V):
+        k = (lengths or {}).get(v, n)
+        write_video(root / "videos" / f"cam{v + 1}.mp4", frames[v, :k], codec, rate, (skip or {}).get(v, ()))
+    return frames
+
+
+def _grey(batch, v) -> int:
+    return int(round(float(batch.images[v, 0, 0, -1]) * 255))
+
+
+def test_video_dropped_frames_keep_step(tmp_path, caplog):
+    """A video whose timestamps jump over frames 7 and 8: the rest stays in step with the other camera."""
+    root = tmp_path / "vid"
+    _video_capture(root, 20, skip={1: (7, 8)})
+    with caplog.at_level("WARNING", logger="mocap_torch.capture"):
+        cap = load_capture(root)
+    assert cap.n_frames == 20
+    msg = [w for w in cap.warnings if "cam2.mp4" in w]
+    assert msg and "2 frames dropped" in msg[0] and "frames 7-8" in msg[0] and "'cam2' is skipped" in msg[0], cap.warnings
+    assert any("2 frames dropped" in r.getMessage() for r in caplog.records)
+    assert cap.available[:, 0].all() and cap.available[:, 1].tolist() == [i not in (7, 8) for i in range(20)]
+    for b in cap.frames():
+        assert _grey(b, 0) == 8 * b.index + 3 * 0 + 20
+        if b.index in (7, 8):
+            assert b.present.tolist() == [True, False] and b.dropped == (("cam2", "missing"),)
+            assert float(b.images[1].abs().max()) == 0.0
+        else:
+            assert b.present.all() and _grey(b, 1) == 8 * b.index + 3 + 20, b.index  # in step, not shifted by 2
+    for i in (15, 3, 19, 9, 6):  # random access too
+        b = cap.read(i)
+        assert _grey(b, 1) == 8 * i + 23 and b.present.all()
+    cap.close()
+
+
+def test_video_shorter_camera(tmp_path):
+    root = tmp_path / "vid"
+    _video_capture(root, 12, lengths={0: 9})
+    cap = load_capture(root)
+    assert cap.n_frames == 12
+    (msg,) = cap.warnings
+    assert "cam1.mp4: 9 frames but cam2.mp4 has 12: camera 'cam1' is skipped for the last 3" in msg
+    got = [(b.index, b.present.tolist()) for b in cap.frames()]
+    assert got == [(i, [i < 9, True]) for i in range(12)]
+    cap.close()
+
+
+def test_video_frame_rate(tmp_path):
+    root = tmp_path / "vid"
+    _video_capture(root, 6, rate=25)
+    assert load_capture(root).fps == pytest.approx(25.0)  # no scene.toml: the videos' rate
+    (root / "scene.toml").write_text("fps = 30.0\n")
+    cap = load_capture(root)
+    assert cap.fps == 30.0 and any("fps = 30 but the videos run at 25" in w for w in cap.warnings)
 
 
 # ----------------------------------------------------------------------------- malformed folders
@@ -452,21 +528,21 @@ MALFORMED = {
         lambda r: [f.unlink() for f in (r / "images" / "cam2").iterdir()],
         r"images/cam2: empty camera folder",
     ),
-    "frame counts differ": (
-        lambda r: (r / "images" / "cam2" / "000002.png").unlink(),
-        r"images: cameras have different frame counts: cam1 has 3, cam2 has 2",
-    ),
-    "not contiguous": (
-        lambda r: (r / "images" / "cam1" / "000001.png").rename(r / "images" / "cam1" / "000007.png"),
-        r"images/cam1: frame numbering is not contiguous: 000001\.png is missing",
-    ),
     "not from 0": (
-        lambda r: (r / "images" / "cam1" / "000000.png").rename(r / "images" / "cam1" / "000003.png"),
-        r"images/cam1: frame numbering must start at 0",
+        lambda r: [(r / "images" / c / "000000.png").rename(r / "images" / c / "000003.png") for c in ("cam1", "cam2")],
+        r"images/cam1: frame numbering must start at 0, the first file is 000001\.png",
+    ),
+    "sparse numbering": (
+        lambda r: (r / "images" / "cam2" / "000002.png").rename(r / "images" / "cam2" / "000099.png"),
+        r"images/cam2: camera 'cam2' has 3 frames spread over frames 0..99: more than half are missing",
     ),
     "masks count": (
         lambda r: (r / "masks" / "cam1" / "000002.png").unlink(),
-        r"masks/cam1: has 2 masks but the capture has 3 frames",
+        r"masks/cam1: no mask for frame 2 \(1 missing: 2\)",
+    ),
+    "mask without image": (
+        lambda r: (r / "images" / "cam1" / "000001.png").unlink(),
+        r"masks/cam1/000001\.png: a mask for frame 1, which camera 'cam1' does not have",
     ),
     "masks camera missing": (lambda r: shutil.rmtree(r / "masks" / "cam2"), r"masks/cam2: missing mask folder for camera 'cam2'"),
     "background missing": (
@@ -487,11 +563,19 @@ MALFORMED = {
     ),
     "truncated png": (
         lambda r: _truncate(r / "images" / "cam1" / "000000.png"),
-        r"images/cam1/000000\.png: cannot read the image of camera 'cam1'",
+        r"images/cam1/000000\.png: truncated PNG \(the image of camera 'cam1' ends before its IEND chunk",
     ),
     "not a png": (
         lambda r: (r / "masks" / "cam2" / "000000.png").write_bytes(b"hello"),
-        r"masks/cam2/000000\.png: cannot read the mask",
+        r"masks/cam2/000000\.png: not a PNG file \(the mask of camera 'cam2'",
+    ),
+    "truncated png later": (
+        lambda r: _truncate(r / "images" / "cam2" / "000002.png"),
+        r"images/cam2/000002\.png: truncated PNG",
+    ),
+    "empty png": (
+        lambda r: (r / "masks" / "cam1" / "000001.png").write_bytes(b""),
+        r"masks/cam1/000001\.png: empty file",
     ),
     "scene": (lambda r: (r / "scene.toml").write_text("fps = -3.0\n"), r"scene\.toml: fps must be positive"),
     "scene occlusion": (
@@ -520,24 +604,66 @@ def test_malformed(tiny, case):
     assert str(e.value).startswith(str(e.value.path)) and "\n" not in str(e.value)
 
 
-def test_bad_later_frame(tiny):
-    _truncate(tiny / "images" / "cam2" / "000002.png")
-    (tiny / "masks" / "cam1" / "000001.png").write_bytes(b"")
-    cap = load_capture(tiny)  # only the first frame of each camera is checked at load
-    cap.frame(1)
-    with pytest.raises(CaptureError, match=r"images/cam2/000002\.png: cannot read the image"):
-        cap.frame(2)
-    with pytest.raises(CaptureError, match=r"masks/cam1/000001\.png: cannot read the mask"):
-        cap.mask(1)
-    it = cap.frames(masks=False)
-    assert next(it).index == 0 and next(it).index == 1
-    with pytest.raises(CaptureError, match=r"000002\.png"):
-        next(it)
+def _corrupt_pixels(path: Path) -> None:
+    """Damage the compressed pixel data of a PNG, leaving its structure (signature, size, IEND) intact."""
+    data = bytearray(path.read_bytes())
+    i = data.index(b"IDAT") + 8
+    data[i : i + 16] = bytes(16)
+    path.write_bytes(bytes(data))
+
+
+def test_bad_later_frame_is_a_dropped_camera(tiny, caplog):
+    _corrupt_pixels(tiny / "images" / "cam2" / "000002.png")
+    _corrupt_pixels(tiny / "masks" / "cam1" / "000001.png")
+    cap = load_capture(tiny)  # the structure of every PNG is checked at load; the pixels when decoded
+    assert cap.read(0).present.all()
+    with caplog.at_level("WARNING", logger="mocap_torch.capture"):
+        b1, b2 = cap.read(1), cap.read(2)
+    assert b1.dropped == (("cam1", "unreadable"),) and b1.present.tolist() == [False, True]
+    assert float(b1.masks[0].max()) == 0.0 and float(b1.images[0].max()) == 0.0
+    assert b2.dropped == (("cam2", "unreadable"),) and float(b2.images[1].max()) == 0.0
+    text = "\n".join(r.getMessage() for r in caplog.records)
+    assert "images/cam2/000002.png: cannot read the image of camera 'cam2'" in text and "skipped for frame 2" in text
+    assert [b.dropped for b in cap.frames()] == [(), (("cam1", "unreadable"),), (("cam2", "unreadable"),)]
     cap.close()
 
 
-def test_validate_images_off(tiny):
+def test_gap_in_numbering_is_a_dropped_camera(tiny):
+    images, *_ = tiny_data()
+    for sub in ("images", "masks"):
+        (tiny / sub / "cam2" / "000001.png").unlink()
+        (tiny / sub / "cam1" / "000002.png").unlink()
+    cap = load_capture(tiny)
+    assert cap.n_frames == F
+    assert cap.available.tolist() == [[True, True], [True, False], [False, True]]
+    assert cap.image_path("cam2", 1) is None and cap.mask_path("cam1", 2) is None
+    assert any("images/cam2: 1 of 3 frames missing (1): camera 'cam2' is skipped for them" in w for w in cap.warnings)
+    got = list(cap.frames())
+    assert [b.present.tolist() for b in got] == [[True, True], [True, False], [False, True]]
+    assert got[1].dropped == (("cam2", "missing"),) and got[2].dropped == (("cam1", "missing"),)
+    np.testing.assert_array_equal(to_uint8(got[1].images[0]).transpose(1, 2, 0), images[1][0])
+    assert float(got[1].images[1].max()) == 0.0 and float(got[1].masks[1].max()) == 0.0
+    cap.close()
+
+
+def test_first_frame_missing_in_one_camera(tiny):
+    for sub in ("images", "masks"):
+        (tiny / sub / "cam1" / "000000.png").unlink()
+    cap = load_capture(tiny)
+    assert cap.available[:, 0].tolist() == [False, True, True] and cap.read(0).dropped == (("cam1", "missing"),)
+
+
+def test_blank_frame_is_a_dropped_camera(tiny):
+    Image.fromarray(np.zeros((H, W, 3), np.uint8)).save(tiny / "images" / "cam1" / "000001.png")
+    Image.fromarray(np.full((H, W), 90, np.uint8)).save(tiny / "images" / "cam2" / "000002.png")
+    cap = load_capture(tiny)
+    assert [b.dropped for b in cap.frames()] == [(), (("cam1", "blank"),), (("cam2", "blank"),)]
+
+
+def test_validate_images_off(tiny, caplog):
     _png(tiny / "images" / "cam1" / "000000.png", 16, 12)
     cap = load_capture(tiny, validate_images=False)
-    with pytest.raises(CaptureError, match=r"images/cam1/000000\.png: .* is 16x12"):
-        cap.frame(0)
+    with caplog.at_level("WARNING", logger="mocap_torch.capture"):
+        b = cap.read(0)
+    assert b.dropped == (("cam1", "unreadable"),)
+    assert any(re.search(r"images/cam1/000000\.png: .* is 16x12", r.getMessage()) for r in caplog.records)

@@ -4,16 +4,29 @@ Frames stream: :meth:`Capture.frames` decodes the next frames in background
 threads (one per camera, so a camera's video is always decoded in order by the
 same thread) while the caller works on the current one, and never holds more
 than a few frames in memory.
+
+Frame ``i`` of every camera was taken at the same instant (the contract), so a
+camera that lacks frame ``i`` (a gap in ``images/<cam>/`` numbering, a video
+that is shorter than the others or whose timestamps jump over a frame) has
+*dropped* that frame: the capture says so at load (a warning naming the camera
+and the frames), and the :class:`FrameBatch` of frame ``i`` marks the camera
+absent (``present[v]`` False) so that the tracker goes on with the others. A
+frame that cannot be decoded during the run, or that is blank (black or one
+flat colour), is marked absent the same way. What cannot be used at all (a
+folder, calibration, scene or ground truth that is malformed, a PNG that is
+truncated or not a PNG, a video that does not open) is a :class:`CaptureError`
+at load, one line naming the file and the problem.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import re
+import struct
 import threading
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from fractions import Fraction
 from pathlib import Path
 from typing import Iterator, NamedTuple, Sequence
 
@@ -23,28 +36,48 @@ from PIL import Image
 
 from ..cameras import Cameras
 from ..errors import CaptureError
+from ._io import atomic_write
 from .calibration import CameraCalibration, read_calibration, write_calibration
 from .scene import Scene, read_scene, write_scene
 from .trc import Trc, read_trc, write_trc
 
-__all__ = ["Capture", "CaptureWriter", "FrameBatch", "load_capture", "VIDEO_EXTENSIONS"]
+__all__ = ["Capture", "CaptureWriter", "FrameBatch", "load_capture", "VIDEO_EXTENSIONS", "DROP_REASONS"]
+
+log = logging.getLogger("mocap_torch.capture")
 
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")
 _FRAME_RE = re.compile(r"^(\d+)\.png$", re.IGNORECASE)
 _LUMA = (0.299, 0.587, 0.114)  # ITU-R BT.601, as PIL's convert("L")
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
+DROP_REASONS = ("missing", "blank", "unreadable")  # why a camera is absent from a frame
+_MAX_UNREADABLE_LOGGED = 3  # per camera; the rest are counted in the tracker's summary
 
 
 class FrameBatch(NamedTuple):
-    """One frame of every camera: ``images (V, C, H, W)`` float in [0, 1], ``masks (V, 1, H, W)`` in {0, 1} or None."""
+    """One frame of every camera.
+
+    Attributes:
+        index: the frame number.
+        images: ``(V, C, H, W)`` float in [0, 1] (zeros for an absent camera).
+        masks: ``(V, 1, H, W)`` in {0, 1}, or None.
+        present: ``(V,)`` bool on the CPU, False for a camera that dropped this frame
+            (None: all present, for batches made by hand).
+        dropped: ``(camera name, reason)`` of the absent cameras, reason one of
+            :data:`DROP_REASONS`: ``missing`` (no such frame in the folder or video),
+            ``blank`` (a black or flat frame), ``unreadable`` (it did not decode).
+    """
 
     index: int
     images: torch.Tensor
     masks: torch.Tensor | None
+    present: torch.Tensor | None = None
+    dropped: tuple[tuple[str, str], ...] = ()
 
 
 # ----------------------------------------------------------------------------- files
-def _list_frames(folder: Path, what: str) -> list[Path]:
-    """The ``NNNNNN.png`` files of ``folder`` in frame order, checked contiguous from 0."""
+def _numbered(folder: Path, what: str) -> dict[int, Path]:
+    """The ``NNNNNN.png`` files of ``folder`` by frame number (gaps allowed; none at all is an error)."""
     numbered: dict[int, Path] = {}
     try:
         entries = list(os.scandir(folder))
@@ -59,15 +92,49 @@ def _list_frames(folder: Path, what: str) -> list[Path]:
             numbered[n] = Path(e.path)
     if not numbered:
         raise CaptureError(folder, f"empty {what} folder (no numbered .png frames such as 000000.png)")
-    nums = sorted(numbered)
-    if nums[0] != 0:
-        raise CaptureError(folder, f"frame numbering must start at 0, the first file is {numbered[nums[0]].name}")
-    if nums[-1] != len(nums) - 1:
-        missing = next(k for k in range(len(nums)) if k not in numbered)
-        raise CaptureError(
-            folder, f"frame numbering is not contiguous: {missing:06d}.png is missing (last file {numbered[nums[-1]].name})"
-        )
-    return [numbered[k] for k in range(len(nums))]
+    return numbered
+
+
+def _ranges(frames: Sequence[int], limit: int = 4) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``; at most ``limit`` runs, then ``"and N more"``."""
+    runs: list[list[int]] = []
+    for f in sorted(frames):
+        if runs and f == runs[-1][1] + 1:
+            runs[-1][1] = f
+        else:
+            runs.append([f, f])
+    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:limit]]
+    rest = sum(b - a + 1 for a, b in runs[limit:])
+    return ", ".join(text) + (f" and {rest} more" if rest else "")
+
+
+def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
+    """A cheap structural check of a PNG without decoding it: signature, IHDR size, IEND at the end.
+
+    Catches the files that are not PNGs, truncated ones and ones of the wrong size
+    at load; damage inside the compressed data is only seen when the frame is decoded.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+            size = os.fstat(f.fileno()).st_size
+            f.seek(max(0, size - 64))
+            tail = f.read()
+    except FileNotFoundError:
+        raise CaptureError(path, f"missing {what}") from None
+    except OSError as e:
+        raise CaptureError(path, f"cannot read the {what} ({e.strerror or e})") from None
+    if size == 0:
+        raise CaptureError(path, f"empty file (the {what} has 0 bytes)")
+    if head[:8] != _PNG_SIGNATURE:
+        raise CaptureError(path, f"not a PNG file (the {what} does not start with the PNG signature)")
+    if len(head) < 24 or head[12:16] != b"IHDR":
+        raise CaptureError(path, f"truncated or corrupt PNG (the {what} has no IHDR header, {size} bytes)")
+    w, h = struct.unpack(">II", head[16:24])
+    if (w, h) != expect:
+        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
+    if _PNG_IEND not in tail:
+        raise CaptureError(path, f"truncated PNG (the {what} ends before its IEND chunk, after {size} bytes)")
 
 
 def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
@@ -138,26 +205,67 @@ def _fill_mask(out: torch.Tensor, arr: np.ndarray) -> torch.Tensor:
     return out
 
 
+def _zero(out: torch.Tensor) -> None:
+    """``out[...] = 0``, in numpy for CPU tensors (the decoding threads run no torch ops, see :func:`_fill_image`)."""
+    if out.device.type == "cpu":
+        out.numpy()[...] = 0
+    else:
+        out.zero_()
+
+
+def _blank(arr: np.ndarray, dark: float, flat: float) -> bool:
+    """A frame with nothing in it: all dark (max <= ``dark``) or one flat colour (max - min <= ``flat``), on a 1/4 lattice.
+
+    ``arr`` as read (uint8, or float in [0, 1]); numpy only, it runs in the decoding threads.
+    """
+    x = arr[::4, ::4]
+    unit = 255.0 if arr.dtype == np.uint8 else 1.0
+    hi, lo = float(x.max()) / unit, float(x.min()) / unit
+    return hi <= dark or hi - lo <= flat
+
+
+def _av_problem(e: Exception) -> str:
+    """A PyAV error in a few words, without the path that the message names already."""
+    strerror = getattr(e, "strerror", None)
+    if strerror:
+        return f"{strerror}; not a video, or a truncated or damaged one"
+    return f"{type(e).__name__}: {e}"
+
+
 def _channels(mode: str) -> int:
     return 3 if mode == "rgb" else 1
 
 
 class _ImageSource:
-    def __init__(self, paths: list[Path], size: tuple[int, int], name: str) -> None:
+    """One camera's PNGs by frame number; ``None`` where the camera has no file for the frame."""
+
+    def __init__(self, paths: list[Path | None], size: tuple[int, int], name: str) -> None:
         self.paths, self.size, self.name = paths, size, name
 
     def __len__(self) -> int:
         return len(self.paths)
 
-    def read(self, i: int) -> np.ndarray:
-        return _read_image(self.paths[i], self.size, f"image of camera {self.name!r}")
+    def has(self, i: int) -> bool:
+        return i < len(self.paths) and self.paths[i] is not None
+
+    def read(self, i: int) -> np.ndarray | None:
+        p = self.paths[i] if i < len(self.paths) else None
+        return None if p is None else _read_image(p, self.size, f"image of camera {self.name!r}")
 
     def close(self) -> None:
         pass
 
 
 class _VideoSource:
-    """One video; decoded in order with one open container, seeking only for random access."""
+    """One video, addressed by frame slot: slot ``i`` is the frame shown at ``i`` frame periods after the first.
+
+    At load the packets are read without decoding (cheap) to get every frame's
+    timestamp; the frame period is their median spacing, so a dropped frame (a
+    jump of two periods or more) leaves an empty slot instead of shifting the
+    rest of the video out of step. Frames are then decoded in order with one open
+    container, seeking (to the keyframe before, then decoding forward) only for
+    random access.
+    """
 
     SKIP = 48  # decode forward through at most this many frames instead of seeking
 
@@ -166,19 +274,20 @@ class _VideoSource:
         self._container = None
         self._decoder = None
         self._stream = None
-        self._next = 0  # index of the frame the decoder yields next
+        self._next: int | None = 0  # decode index of the frame the decoder yields next (None: unknown after a seek)
         self._last: tuple[int, np.ndarray] | None = None
-        self._first_pts: int | None = None
-        self._cfr = True  # pts agree with frame counts so far: seeking by time is safe
-        self.n_frames = self._count()
+        self.damaged: str | None = None  # the demuxer stopped early: why
+        self._scan()
 
-    def _av(self):
+    @staticmethod
+    def _av():
         import av
 
         return av
 
-    def _count(self) -> int:
+    def _scan(self) -> None:
         av = self._av()
+        pts: list[int | None] = []
         try:
             with av.open(str(self.path)) as c:
                 if not c.streams.video:
@@ -189,19 +298,61 @@ class _VideoSource:
                     raise CaptureError(
                         self.path, f"video is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}"
                     )
-                n = int(s.frames or 0)
-                if n <= 0:
-                    n = sum(1 for p in c.demux(s) if p.size)
+                tb = s.time_base
+                try:
+                    for p in c.demux(s):
+                        if p.size and not getattr(p, "is_discard", False):
+                            pts.append(p.pts)
+                except Exception as e:  # a damaged file: keep the packets before the damage
+                    self.damaged = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
         except CaptureError:
             raise
         except Exception as e:
-            raise CaptureError(self.path, f"cannot read the video ({type(e).__name__}: {e})") from None
-        if n <= 0:
-            raise CaptureError(self.path, "the video has no frames")
-        return n
+            raise CaptureError(self.path, f"cannot read the video ({_av_problem(e)})") from None
+        if not pts:
+            raise CaptureError(self.path, "the video has no frames" + (f" ({self.damaged})" if self.damaged else ""))
+        n = len(pts)
+        self.fps: float | None = None
+        if any(p is None for p in pts) or len(set(pts)) != n:
+            # no usable timestamps: frames in decoding order, no gap detection, no seeking
+            self._pts: list[int] | None = None
+            self._k_of_pts: dict[int, int] = {}
+            slots = np.arange(n)
+        else:
+            order = sorted(pts)
+            self._pts = order
+            self._k_of_pts = {p: k for k, p in enumerate(order)}
+            d = np.diff(np.asarray(order, dtype=np.int64))
+            period = float(np.median(d)) if len(d) else 1.0
+            if tb and period > 0:
+                self.fps = float(1.0 / (period * tb))
+            slots = np.rint((np.asarray(order, dtype=np.float64) - order[0]) / period).astype(np.int64) if len(d) else np.zeros(1, np.int64)
+            for k in range(1, n):  # jitter never puts two frames in one slot
+                if slots[k] <= slots[k - 1]:
+                    slots[k] = slots[k - 1] + 1
+        self.n_decodable = n
+        self._frame_of_slot = np.full(int(slots[-1]) + 1, -1, dtype=np.int64)
+        self._frame_of_slot[slots] = np.arange(n)
+
+    def pad(self, n_slots: int) -> None:
+        """Extend to ``n_slots`` slots, the ones past the end empty (a video shorter than the others)."""
+        if n_slots > len(self._frame_of_slot):
+            self._frame_of_slot = np.concatenate([self._frame_of_slot, np.full(n_slots - len(self._frame_of_slot), -1, np.int64)])
+
+    @property
+    def n_slots(self) -> int:
+        return len(self._frame_of_slot)
 
     def __len__(self) -> int:
-        return self.n_frames
+        return self.n_slots
+
+    def has(self, i: int) -> bool:
+        return i < self.n_slots and self._frame_of_slot[i] >= 0
+
+    def gaps(self) -> list[int]:
+        """Empty slots before the last frame (dropped frames)."""
+        last = int(np.nonzero(self._frame_of_slot >= 0)[0][-1])
+        return np.nonzero(self._frame_of_slot[:last] < 0)[0].tolist()
 
     def _open(self) -> None:
         self.close()
@@ -211,73 +362,72 @@ class _VideoSource:
             self._stream = self._container.streams.video[0]
             self._stream.thread_type = "AUTO"
         except Exception as e:
-            raise CaptureError(self.path, f"cannot open the video ({type(e).__name__}: {e})") from None
+            raise CaptureError(self.path, f"cannot open the video ({_av_problem(e)})") from None
         self._decoder = self._container.decode(self._stream)
         self._next = 0
 
-    def _index_of(self, frame) -> int | None:
-        s = self._stream
-        rate = s.average_rate or s.guessed_rate
-        if frame.pts is None or self._first_pts is None or not rate or not s.time_base:
-            return None
-        return int(round((frame.pts - self._first_pts) * s.time_base * Fraction(rate)))
-
-    def _decode(self, want: int):
+    def _decode(self, want: int) -> tuple[int, object]:
+        """The next decoded frame and its decode index."""
         try:
             frame = next(self._decoder)
         except StopIteration:
-            raise CaptureError(
-                self.path, f"the video ends after {self._next} frames; frame {want} was asked for"
-            ) from None
+            raise CaptureError(self.path, f"the video ends before frame {want} of {self.n_decodable}") from None
         except Exception as e:
-            raise CaptureError(self.path, f"cannot decode frame {self._next} ({type(e).__name__}: {e})") from None
-        if self._next == 0 and self._first_pts is None:
-            self._first_pts = frame.pts
-        elif self._cfr and self._index_of(frame) != self._next:
-            self._cfr = False
-        self._next += 1
-        return frame
+            raise CaptureError(self.path, f"cannot decode frame {want} ({type(e).__name__}: {e})") from None
+        k = self._k_of_pts.get(frame.pts) if self._pts is not None and frame.pts is not None else None
+        if k is None:
+            if self._next is None:
+                raise CaptureError(self.path, f"cannot place a decoded frame (timestamp {frame.pts}) after seeking")
+            k = self._next
+        self._next = k + 1
+        return k, frame
 
-    def _seek(self, i: int) -> None:
-        """Position the decoder so that it yields frame ``i`` next, by time when pts are regular."""
-        s = self._stream
-        rate = s.average_rate or s.guessed_rate
-        if self._cfr and self._first_pts is not None and rate and s.time_base and i > 0:
-            target = self._first_pts + int((Fraction(i) / Fraction(rate)) / s.time_base)
-            try:
-                self._container.seek(target, stream=s, backward=True, any_frame=False)
-                self._decoder = self._container.decode(s)
-                frame = next(self._decoder)
-                k = self._index_of(frame)
-            except Exception:
-                k = None
-            if k is not None and 0 <= k <= i:
-                self._next = k + 1
-                self._last = (k, self._convert(frame, k))
-                return
-        self._open()
+    def _seek(self, k: int) -> None:
+        """Position the decoder at or before decode index ``k`` (at the keyframe before it)."""
+        if self._pts is None or k == 0:
+            self._open()
+            return
+        try:
+            self._container.seek(self._pts[k], stream=self._stream, backward=True, any_frame=False)
+            self._decoder = self._container.decode(self._stream)
+            self._next = None
+        except Exception:
+            self._open()
 
-    def _convert(self, frame, i: int) -> np.ndarray:
+    def _convert(self, frame, k: int) -> np.ndarray:
         arr = frame.to_ndarray(format="rgb24")
         h, w = arr.shape[:2]
         if (w, h) != self.size:
-            raise CaptureError(self.path, f"frame {i} is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}")
+            raise CaptureError(self.path, f"frame {k} is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}")
         return arr
 
-    def read(self, i: int) -> np.ndarray:
-        if self._last is not None and self._last[0] == i:
+    def read(self, i: int) -> np.ndarray | None:
+        """The frame of slot ``i`` (rgb24), None for an empty slot."""
+        if not self.has(i):
+            return None
+        k = int(self._frame_of_slot[i])
+        if self._last is not None and self._last[0] == k:
             return self._last[1]
-        if self._container is None:
-            self._open()
-        if i < self._next or i - self._next > self.SKIP:
-            self._seek(i)
-            if self._last is not None and self._last[0] == i:
-                return self._last[1]
-        frame = None
-        while self._next <= i:
-            frame = self._decode(i)
-        arr = self._convert(frame, i)
-        self._last = (i, arr)
+        try:
+            if self._container is None:
+                self._open()
+            if self._next is None or k < self._next or k - self._next > self.SKIP:
+                self._seek(k)
+            from_start = self._next == 0
+            while True:
+                kk, frame = self._decode(k)
+                if kk == k:
+                    break
+                if kk > k:
+                    if from_start:  # decoding in order went past it: the decoder dropped it
+                        raise CaptureError(self.path, f"frame {k} does not decode (the decoder skipped it)")
+                    self._open()  # the seek landed past it: decode from the start
+                    from_start = True
+        except BaseException:
+            self.close()  # a decoder that failed is not trusted: the next read reopens the file
+            raise
+        arr = self._convert(frame, k)
+        self._last = (k, arr)
         return arr
 
     def close(self) -> None:
@@ -287,6 +437,7 @@ class _VideoSource:
             except Exception:
                 pass
         self._container = self._decoder = self._stream = None
+        self._next = 0
         self._last = None
 
 
@@ -298,19 +449,30 @@ class Capture:
         root: the folder.
         calibrations: the cameras of ``calibration.toml``.
         camera_names: their names, the order of the ``V`` axis everywhere.
-        scene: ``scene.toml`` (defaults without one).
-        n_frames: frames per camera.
+        scene: ``scene.toml`` (defaults without one; for videos without an
+            ``fps`` in it, the videos' frame rate).
+        n_frames: frames of the capture: the longest camera's.
         image_size: ``(W, H)``.
         has_masks, has_background: whether ``masks/`` and ``background/`` exist.
         ground_truth: ``ground_truth.trc`` in metres, or None.
         source: ``"images"`` or ``"videos"``.
+        available: ``(n_frames, V)`` bool, False where a camera has no frame
+            (a gap in its numbering, a dropped or missing video frame).
+        warnings: what the load noticed and tolerated, one line each (also logged).
+        blank_dark, blank_flat: a frame is blank (the camera is absent from it)
+            when its brightest pixel is at most ``blank_dark``, or when all its
+            pixels lie within ``blank_flat`` of each other.
     """
+
+    blank_dark = 8.0 / 255.0
+    blank_flat = 4.0 / 255.0
 
     def __init__(self, root: str | os.PathLike, validate_images: bool = True) -> None:
         root = Path(root)
         if not root.is_dir():
             raise CaptureError(root, "not a capture folder (no such folder)" if not root.exists() else "not a folder")
         self.root = root
+        self.warnings: list[str] = []
         calib_path = root / "calibration.toml"
         if not calib_path.is_file():
             raise CaptureError(calib_path, "missing (a capture folder needs calibration.toml)")
@@ -328,52 +490,41 @@ class Capture:
         self.image_size: tuple[int, int] = size
 
         images_dir, videos_dir = root / "images", root / "videos"
-        sources: list[_ImageSource | _VideoSource] = []
+        sources: list[_ImageSource | _VideoSource]
         if images_dir.is_dir():
             self.source = "images"
-            frames_dir = images_dir
-            if not any(images_dir.iterdir()):
-                raise CaptureError(images_dir, "empty images/ folder (expected one folder per camera)")
-            for c in self.calibrations:
-                d = images_dir / c.name
-                if not d.is_dir():
-                    raise CaptureError(d, f"missing image folder for camera {c.name!r} of calibration.toml")
-                sources.append(_ImageSource(_list_frames(d, "camera"), size, c.name))
+            sources = self._image_sources(images_dir)
         elif videos_dir.is_dir():
             self.source = "videos"
-            frames_dir = videos_dir
-            for c in self.calibrations:
-                found = [videos_dir / f"{c.name}{e}" for e in VIDEO_EXTENSIONS if (videos_dir / f"{c.name}{e}").is_file()]
-                if not found:
-                    raise CaptureError(
-                        videos_dir / f"{c.name}.mp4",
-                        f"missing video for camera {c.name!r} of calibration.toml (looked for {', '.join(VIDEO_EXTENSIONS)})",
-                    )
-                sources.append(_VideoSource(found[0], size, c.name))
+            sources = self._video_sources(videos_dir)
         else:
             raise CaptureError(root, "no images/ or videos/ folder")
-        counts = [len(s) for s in sources]
-        if len(set(counts)) > 1:
-            raise CaptureError(
-                frames_dir,
-                "cameras have different frame counts: "
-                + ", ".join(f"{n} has {k}" for n, k in zip(self.camera_names, counts)),
-            )
         self._sources = sources
-        self.n_frames: int = counts[0]
+        self.n_frames: int = len(sources[0])
+        self.available: np.ndarray = np.array([[s.has(i) for s in sources] for i in range(self.n_frames)], dtype=bool).reshape(
+            self.n_frames, len(sources)
+        )
 
         masks_dir = root / "masks"
         self.has_masks: bool = masks_dir.is_dir()
-        self._mask_paths: list[list[Path]] = []
+        self._mask_paths: list[list[Path | None]] = []
         if self.has_masks:
-            for c in self.calibrations:
+            for v, c in enumerate(self.calibrations):
                 d = masks_dir / c.name
                 if not d.is_dir():
                     raise CaptureError(d, f"missing mask folder for camera {c.name!r} (masks/ exists, so every camera needs one)")
-                paths = _list_frames(d, "mask")
-                if len(paths) != self.n_frames:
-                    raise CaptureError(d, f"has {len(paths)} masks but the capture has {self.n_frames} frames")
-                self._mask_paths.append(paths)
+                got = _numbered(d, "mask")
+                want = set(np.nonzero(self.available[:, v])[0].tolist())
+                if set(got) != want:
+                    extra = sorted(set(got) - want)
+                    if extra:
+                        raise CaptureError(
+                            got[extra[0]], f"a mask for frame {extra[0]}, which camera {c.name!r} does not have"
+                            + (f" (the capture has {self.n_frames} frames)" if extra[0] >= self.n_frames else "")
+                        )
+                    lack = sorted(want - set(got))
+                    raise CaptureError(d, f"no mask for frame {lack[0]} ({len(lack)} missing: {_ranges(lack)}); every frame of the camera needs one")
+                self._mask_paths.append([got.get(i) for i in range(self.n_frames)])
 
         bg_dir = root / "background"
         self.has_background: bool = bg_dir.is_dir()
@@ -387,14 +538,18 @@ class Capture:
         self._bg_cache: list[np.ndarray] | None = None
 
         if validate_images:
-            for v in range(len(sources)):
-                sources[v].read(0)
+            self._check_files()
+            for v, src in enumerate(sources):
+                first = int(np.argmax(self.available[:, v]))
+                src.read(first)  # decodes: a first frame that does not is an error at load, not a dropped camera
                 if self.has_masks:
-                    _read_image(self._mask_paths[v][0], size, f"mask of camera {self.camera_names[v]!r}")
+                    _read_image(self._mask_paths[v][first], size, f"mask of camera {self.camera_names[v]!r}")
             if self.has_background:
                 self._background_arrays()
 
         self.scene: Scene = read_scene(root / "scene.toml", self.n_frames)
+        if self.source == "videos":
+            self._video_rate(sources)
         gt_path = root / "ground_truth.trc"
         self.ground_truth: Trc | None = None
         if gt_path.exists():
@@ -411,6 +566,107 @@ class Capture:
 
         self._pools: list[ThreadPoolExecutor] | None = None
         self._pools_lock = threading.Lock()
+        self._unreadable = [0] * len(sources)
+        for w in self.warnings:
+            log.warning("%s", w)
+
+    # ------------------------------------------------------------------ load-time checks
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+
+    def _image_sources(self, images_dir: Path) -> list[_ImageSource]:
+        if not any(images_dir.iterdir()):
+            raise CaptureError(images_dir, "empty images/ folder (expected one folder per camera)")
+        numbered = []
+        for c in self.calibrations:
+            d = images_dir / c.name
+            if not d.is_dir():
+                raise CaptureError(d, f"missing image folder for camera {c.name!r} of calibration.toml")
+            numbered.append(_numbered(d, "camera"))
+        n = max(max(got) for got in numbered) + 1
+        if not any(0 in got for got in numbered):
+            first = min(numbered[0])
+            raise CaptureError(
+                images_dir / self.camera_names[0], f"frame numbering must start at 0, the first file is {numbered[0][first].name}"
+            )
+        for c, got in zip(self.calibrations, numbered):
+            self._check_gaps(images_dir / c.name, c.name, len(got), max(got))
+            lack = [i for i in range(n) if i not in got]
+            if lack:
+                self._warn(
+                    f"{images_dir / c.name}: {len(lack)} of {n} frames missing ({_ranges(lack)}): "
+                    f"camera {c.name!r} is skipped for them"
+                )
+        return [_ImageSource([got.get(i) for i in range(n)], self.image_size, c.name) for c, got in zip(self.calibrations, numbered)]
+
+    def _video_sources(self, videos_dir: Path) -> list[_VideoSource]:
+        sources = []
+        for c in self.calibrations:
+            found = [videos_dir / f"{c.name}{e}" for e in VIDEO_EXTENSIONS if (videos_dir / f"{c.name}{e}").is_file()]
+            if not found:
+                raise CaptureError(
+                    videos_dir / f"{c.name}.mp4",
+                    f"missing video for camera {c.name!r} of calibration.toml (looked for {', '.join(VIDEO_EXTENSIONS)})",
+                )
+            sources.append(_VideoSource(found[0], self.image_size, c.name))
+        n = max(s.n_slots for s in sources)
+        longest = max(sources, key=lambda s: s.n_slots)
+        for c, s in zip(self.calibrations, sources):
+            self._check_gaps(s.path, c.name, s.n_decodable, s.n_slots - 1)
+            if s.damaged:
+                self._warn(f"{s.path}: the file is damaged after {s.n_decodable} frames ({s.damaged})")
+            gaps = s.gaps()
+            if gaps:
+                self._warn(
+                    f"{s.path}: {len(gaps)} frames dropped (gaps in the timestamps at frames {_ranges(gaps)}): "
+                    f"camera {c.name!r} is skipped for them"
+                )
+            if s.n_slots < n:
+                self._warn(
+                    f"{s.path}: {s.n_slots} frames but {longest.path.name} has {n}: "
+                    f"camera {c.name!r} is skipped for the last {n - s.n_slots}"
+                )
+            s.pad(n)
+        return sources
+
+    def _check_gaps(self, where: Path, name: str, have: int, last: int) -> None:
+        """Numbering (or timestamps) so sparse that it is a mistake rather than dropped frames."""
+        if have < (last + 1) / 2 and last + 1 - have > 10:
+            raise CaptureError(
+                where,
+                f"camera {name!r} has {have} frames spread over frames 0..{last}: more than half are missing "
+                "(frames are numbered from 0 in steps of 1)",
+            )
+
+    def _check_files(self) -> None:
+        """Every PNG checked cheaply (signature, size, not truncated) without decoding; in parallel, I/O bound."""
+        jobs = []
+        for v, name in enumerate(self.camera_names):
+            src = self._sources[v]
+            if isinstance(src, _ImageSource):
+                jobs += [(p, f"image of camera {name!r}") for p in src.paths if p is not None]
+            if self.has_masks:
+                jobs += [(p, f"mask of camera {name!r}") for p in self._mask_paths[v] if p is not None]
+        if not jobs:
+            return
+        with ThreadPoolExecutor(max_workers=min(8, len(jobs)), thread_name_prefix="capture-check") as pool:
+            for f in [pool.submit(_check_png, p, self.image_size, what) for p, what in jobs]:
+                f.result()  # the first problem, in file order
+
+    def _video_rate(self, sources: list[_VideoSource]) -> None:
+        rates = [s.fps for s in sources if s.fps]
+        if not rates:
+            return
+        rate = float(np.median(rates))
+        for s in sources:
+            if s.fps and abs(s.fps - rate) > 0.01 * rate:
+                self._warn(f"{s.path}: runs at {s.fps:.3g} frames/s but the other videos at {rate:.3g}")
+        if not self.scene.fps_given:
+            self.scene.fps = rate
+            self.scene.fps_given = True
+            log.info("no fps in scene.toml: using the videos' %.4g frames/s", rate)
+        elif abs(self.scene.fps - rate) > 0.01 * rate:
+            self._warn(f"{self.root / 'scene.toml'}: fps = {self.scene.fps:g} but the videos run at {rate:.4g} frames/s; using scene.toml's")
 
     # ------------------------------------------------------------------ basics
     @property
@@ -431,11 +687,14 @@ class Capture:
         """The calibrated cameras, in ``camera_names`` order."""
         return Cameras.from_calibration(self.calibrations, dtype=dtype, device=device)
 
-    def image_path(self, camera: int | str, i: int) -> Path:
-        """The file of frame ``i`` of a camera (its video for a video capture)."""
+    def image_path(self, camera: int | str, i: int) -> Path | None:
+        """The file of frame ``i`` of a camera (its video for a video capture); None where the camera has no such frame."""
         v = self._camera(camera)
         s = self._sources[v]
-        return s.paths[self._index(i)] if isinstance(s, _ImageSource) else s.path
+        i = self._index(i)
+        if isinstance(s, _ImageSource):
+            return s.paths[i]
+        return s.path if s.has(i) else None
 
     def mask_path(self, camera: int | str, i: int) -> Path | None:
         if not self.has_masks:
@@ -472,40 +731,77 @@ class Capture:
                     ]
         return self._pools[v]
 
-    def _load_view(self, v: int, i: int, img_out: torch.Tensor | None, mask_out: torch.Tensor | None) -> None:
-        if img_out is not None:
-            _fill_image(img_out[v], self._sources[v].read(i))
+    def _unreadable_frame(self, v: int, i: int, e: CaptureError) -> None:
+        self._unreadable[v] += 1
+        k = self._unreadable[v]
+        if k <= _MAX_UNREADABLE_LOGGED:
+            more = "" if k < _MAX_UNREADABLE_LOGGED else " (further ones of this camera are counted, not shown)"
+            log.warning("%s; camera %r is skipped for frame %d%s", e, self.camera_names[v], i, more)
+
+    def _load_view(self, v: int, i: int, img_out: torch.Tensor | None, mask_out: torch.Tensor | None, why: list) -> None:
+        """Frame ``i`` of camera ``v`` into its slices; ``why[v]`` set to the reason when the camera is absent."""
+        reason = None if self.available[i, v] else "missing"
+        if img_out is not None and reason is None:
+            try:
+                arr = self._sources[v].read(i)
+            except CaptureError as e:
+                self._unreadable_frame(v, i, e)
+                reason = "unreadable"
+            else:
+                if arr is None:
+                    reason = "missing"
+                else:
+                    _fill_image(img_out[v], arr)
+                    if _blank(arr, self.blank_dark, self.blank_flat):
+                        reason = "blank"
         if mask_out is not None:
-            arr = _read_image(self._mask_paths[v][i], self.image_size, f"mask of camera {self.camera_names[v]!r}")
-            _fill_mask(mask_out[v], arr)
+            if reason is None:
+                try:
+                    arr = _read_image(self._mask_paths[v][i], self.image_size, f"mask of camera {self.camera_names[v]!r}")
+                except CaptureError as e:
+                    self._unreadable_frame(v, i, e)
+                    reason = "unreadable"
+                else:
+                    _fill_mask(mask_out[v], arr)
+            if reason is not None:
+                _zero(mask_out[v])
+        if reason is not None and img_out is not None and reason != "blank":
+            _zero(img_out[v])
+        why[v] = reason
 
     def _submit(self, i: int, mode: str | None, device, want_mask: bool):
         """Start decoding frame ``i`` (one task per camera, each into its slice of the output)."""
         V, (w, h) = len(self._sources), self.image_size
         img = torch.empty((V, _channels(mode), h, w), dtype=torch.float32, device=device) if mode is not None else None
         mask = torch.empty((V, 1, h, w), dtype=torch.float32, device=device) if want_mask else None
-        futs = [self._pool(v).submit(self._load_view, v, i, img, mask) for v in range(V)]
-        return futs, img, mask
+        why: list = [None] * V
+        futs = [self._pool(v).submit(self._load_view, v, i, img, mask, why) for v in range(V)]
+        return futs, img, mask, why
 
-    @staticmethod
-    def _gather(job):
-        futs, img, mask = job
+    def _gather(self, i: int, job) -> FrameBatch:
+        futs, img, mask, why = job
         for f in futs:
             f.result()
-        return img, mask
+        present = torch.tensor([w is None for w in why], dtype=torch.bool)
+        dropped = tuple((n, w) for n, w in zip(self.camera_names, why) if w is not None)
+        return FrameBatch(i, img, mask, present, dropped)
 
     # ------------------------------------------------------------------ frames
-    def frame(self, i: int, device=None, mode: str = "rgb") -> torch.Tensor:
-        """Frame ``i`` of every camera: ``(V, C, H, W)`` float32 in [0, 1]; C = 3 (rgb) or 1 (grey)."""
+    def read(self, i: int, device=None, mode: str = "rgb", masks: bool = True) -> FrameBatch:
+        """Frame ``i`` of every camera as a :class:`FrameBatch` (with which cameras are present)."""
         i, mode = self._index(i), self._mode(mode)
-        return self._gather(self._submit(i, mode, device, False))[0]
+        return self._gather(i, self._submit(i, mode, device, bool(masks) and self.has_masks))
+
+    def frame(self, i: int, device=None, mode: str = "rgb") -> torch.Tensor:
+        """Frame ``i`` of every camera: ``(V, C, H, W)`` float32 in [0, 1]; C = 3 (rgb) or 1 (grey); zeros for an absent camera."""
+        return self.read(i, device, mode, masks=False).images
 
     def mask(self, i: int, device=None) -> torch.Tensor | None:
         """Foreground masks of frame ``i``: ``(V, 1, H, W)`` float32 in {0, 1}, or None without ``masks/``."""
         i = self._index(i)
         if not self.has_masks:
             return None
-        return self._gather(self._submit(i, None, device, True))[1]
+        return self._gather(i, self._submit(i, None, device, True)).masks
 
     def _background_arrays(self) -> list[np.ndarray]:
         if self._bg_cache is None:
@@ -535,11 +831,13 @@ class Capture:
         masks: bool = True,
         prefetch: int = 2,
     ) -> Iterator[FrameBatch]:
-        """Stream ``FrameBatch(index, images, masks)`` over ``range(n_frames)[start:stop:step]``.
+        """Stream :class:`FrameBatch` items over ``range(n_frames)[start:stop:step]``.
 
         The next ``prefetch`` frames are decoded in background threads while the
         caller works on the current one; ``masks`` is None without ``masks/`` or
-        when ``masks=False``.
+        when ``masks=False``. A camera that lacks a frame, or whose frame is blank
+        or does not decode, is marked absent in ``present`` (its image zeros),
+        never an exception.
         """
         mode = self._mode(mode)
         indices = range(self.n_frames)[slice(start, stop, step)]
@@ -560,11 +858,10 @@ class Capture:
             while pending:
                 i, job = pending.popleft()
                 submit_next()
-                imgs, ms = self._gather(job)
-                yield FrameBatch(i, imgs, ms)
+                yield self._gather(i, job)
         finally:
-            for _, (futs, _img, _mask) in pending:
-                for f in futs:
+            for _, job in pending:
+                for f in job[0]:
                     f.cancel()
 
     def __iter__(self) -> Iterator[FrameBatch]:
@@ -594,16 +891,7 @@ def load_capture(path: str | os.PathLike, validate_images: bool = True) -> Captu
 
 # ----------------------------------------------------------------------------- writing
 def _save_png(path: Path, arr: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        Image.fromarray(arr).save(tmp, format="PNG", compress_level=1)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, lambda f: Image.fromarray(arr).save(f, format="PNG", compress_level=1), sync=False)
 
 
 class CaptureWriter:
