@@ -117,6 +117,13 @@ class OutputConfig:
 
 
 @dataclass
+class CheckConfig:
+    calibration: bool = True  # before tracking: carve the first second's silhouettes, warn about a camera that disagrees (run.json)
+    calibration_frames: int = 4  # frames spread over the first second
+    calibration_threshold: float = 0.7  # a camera whose agreement with the others' hull is below this is named
+
+
+@dataclass
 class TrackConfig:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
@@ -128,6 +135,7 @@ class TrackConfig:
     likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    check: CheckConfig = field(default_factory=CheckConfig)
     seed: int = 0
     resume: bool = True  # skip a run whose folder already holds complete results of the same config
 
@@ -207,3 +215,8 @@ def validate(cfg) -> None:
     _positive(f.init_passes, "filter.init_passes", integer=True)
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")
+    ck = getattr(cfg, "check", None)  # None: a config saved before the check existed
+    if ck is not None:
+        _positive(ck.calibration_frames, "check.calibration_frames", integer=True)
+        if not 0 < ck.calibration_threshold < 1:
+            raise ConfigError(f"check.calibration_threshold must be between 0 and 1, got {ck.calibration_threshold!r}")

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from . import __version__
+from .calibcheck import check_capture
 from .errors import CaptureError
 
 log = logging.getLogger("mocap_torch.track")
@@ -196,6 +197,14 @@ def run(cfg, out_dir: str | Path) -> dict:
         background=_background(cfg, capture, device, out), background_method=o.background_method,
     ).to(device)  # fmt: skip
     cams = capture.cameras(device=device)
+    # ---- calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
+    calib_check = None
+    if cfg.check.calibration:
+        ck = cfg.check
+        calib_check = check_capture(
+            capture, obs_model, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold), device=device, logger=log
+        ).to_dict()
+    # ---- end of the calibration check
     cams_obs = None
     truth = capture.ground_truth
     overlay_dir = out / "overlays"
@@ -297,6 +306,7 @@ def run(cfg, out_dir: str | Path) -> dict:
         "command": sys.argv,
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
+        "calibration_check": calib_check,
     }
     _atomic_json(out / "run.json", info)
     text = summarise(metrics) if metrics else f"frames: {F}  speed: {tracked_fps:.1f} frames/s (no ground truth)"
