@@ -10,11 +10,20 @@ capture.path=DIR`` for a capture folder; every choice is a Hydra override
 - ``overlay.mp4`` with ``output.video=true``: the model over the four views,
   a 2x2 mosaic at half resolution, every frame;
 - ``states.csv``: per frame the pose, fit, ESS, cameras that saw the subject,
+  the cameras skipped (absent from that frame: missing, blank or unreadable),
   and a ``flag`` (``ok``, ``weak``: the model explains the silhouettes poorly,
   ``unseen``: fewer than two cameras saw the subject, ``reinit``: searched anew);
 - ``metrics.json`` and ``errors.csv`` when the capture has ground truth;
 - ``error_over_time.png`` (occlusion intervals shaded), ``overlays/*.png``;
-- ``run.json``: package version, git commit, seed, device, capture, timings.
+- ``run.json``: package version, git commit, seed, device, capture, timings,
+  the cameras skipped and for how many frames.
+
+Every file is written atomically (a temporary file, then a rename), and only
+once the capture has been read and checked: a malformed capture ends with one
+line naming the file and the problem (exit code 2) and leaves no outputs. An
+interrupted run (Ctrl-C, SIGTERM or SIGHUP from a killed job) writes the
+trajectory of the frames done and prints the command that goes on from there
+(exit code 130, or 128 + the signal).
 """
 
 from __future__ import annotations
@@ -23,8 +32,11 @@ import csv
 import json
 import logging
 import os
+import shlex
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -145,50 +157,165 @@ def _build(cfg, capture, device):
 
 
 def _background(cfg, capture, device, out_dir: Path):
-    """The plate: ``background/`` if the capture has one, else estimated from the frames (and saved)."""
+    """The plate: ``background/`` if the capture has one, else estimated from the frames (and saved).
+
+    The estimate samples ``observe.background_samples`` frames across the capture,
+    each shrunk at once to the processing resolution (``observe.scale``) and kept
+    as 8 bits, so a long high-resolution video costs a few frames' memory; per
+    camera only the frames it has (present, not blank) are used. The plate is at
+    the processing resolution, which the observation model takes as it is.
+    """
     bg = capture.background(device=device)
     if bg is not None or capture.has_masks:
         return bg
     from PIL import Image
 
+    from .capture._io import atomic_write
     from .observe import estimate_background
+    from .observe.resize import processing_size, resize_images
 
     n = capture.n_frames
     k = max(1, min(cfg.observe.background_samples, n))
     idx = sorted(set(np.linspace(0, n - 1, k).round().astype(int).tolist()))
-    bg = estimate_background(torch.stack([capture.frame(i, device=device) for i in idx]))
+    (w, h), _ = processing_size(capture.image_size[0], capture.image_size[1], cfg.observe.scale)
+    V = len(capture.camera_names)
+    kept: list[list[torch.Tensor]] = [[] for _ in range(V)]
+    for i in idx:
+        b = capture.read(i, device=device, masks=False)
+        small = (resize_images(b.images, (w, h)) * 255.0).round_().clamp_(0, 255).to(torch.uint8)
+        for v in range(V):
+            if bool(b.present[v]):
+                kept[v].append(small[v])
+        del b, small
+    plates = []
+    for v, name in enumerate(capture.camera_names):
+        if not kept[v]:
+            raise CaptureError(capture.image_path(v, 0) or capture.root, f"camera {name!r} has no usable frame among the {len(idx)} sampled for its background")
+        plates.append(estimate_background(torch.stack(kept[v])[:, None])[0])
+    bg = torch.stack(plates)
     folder = out_dir / "background"
-    folder.mkdir(exist_ok=True)
     for name, img in zip(capture.camera_names, bg):
-        arr = (img.permute(1, 2, 0).cpu().numpy() * 255).clip(0, 255).astype(np.uint8)
-        Image.fromarray(arr.squeeze(-1) if arr.shape[-1] == 1 else arr).save(folder / f"{name}.png")
-    log.info("no background plates: estimated from %d frames, saved to %s", len(idx), folder)
+        arr = (img.permute(1, 2, 0).cpu().numpy() * 255).round().clip(0, 255).astype(np.uint8)
+        pil = Image.fromarray(arr.squeeze(-1) if arr.shape[-1] == 1 else arr)
+        atomic_write(folder / f"{name}.png", lambda f, pil=pil: pil.save(f, format="PNG"))
+    log.info("no background plates: estimated from %d frames at %dx%d, saved to %s", len(idx), w, h, folder)
     return bg
 
 
-def run(cfg, out_dir: str | Path) -> dict:
-    """Track the capture ``cfg`` names; write the outputs into ``out_dir``; return the summary dict."""
-    from tqdm import tqdm
+class _Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, turned into the KeyboardInterrupt path of Ctrl-C."""
 
-    from .capture import Trc, load_capture, write_trc
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _SignalGuard:
+    """SIGINT, SIGTERM and SIGHUP (Ctrl-C, a killed job, a closed terminal) while tracking: a KeyboardInterrupt.
+
+    While the results are written (:meth:`defer`), a first signal only says to wait
+    and is remembered (:meth:`release` returns it); a second one interrupts.
+    Installed only in the main thread (elsewhere Python allows no handlers).
+    """
+
+    SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+    def __init__(self) -> None:
+        self._old: dict = {}
+        self._defer = False
+        self.pending: int | None = None
+
+    def _handler(self, signum, frame):
+        if self._defer and self.pending is None:
+            self.pending = signum
+            print(f"mocap-track: {signal.Signals(signum).name}: writing the results of the frames done first (again to abort)", file=sys.stderr)
+            return
+        raise _Interrupted(signum)
+
+    def __enter__(self) -> "_SignalGuard":
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name, None)
+                if sig is None:
+                    continue
+                try:
+                    self._old[sig] = signal.signal(sig, self._handler)
+                except (ValueError, OSError):
+                    pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        self._old.clear()
+
+    def defer(self) -> None:
+        self._defer = True
+
+    def release(self) -> int | None:
+        self._defer = False
+        return self.pending
+
+
+def _resume_command(cfg, next_start: int, remaining: int | None, out: Path) -> str:
+    """The command line that tracks on from frame ``next_start`` into a new run folder."""
+    args = None
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        if HydraConfig.initialized():
+            args = list(HydraConfig.get().overrides.task)
+    except Exception:
+        args = None
+    if args is None:
+        return f"track again with capture.start={next_start}" + (f" capture.frames={remaining}" if remaining is not None else "") + " into a new run folder"
+    keep = [a for a in args if a.split("=", 1)[0].lstrip("+~") not in ("capture.start", "capture.frames")]
+    keep.append(f"capture.start={next_start}")
+    if remaining is not None:
+        keep.append(f"capture.frames={remaining}")
+    keep.append(f"hydra.run.dir={out}-from{next_start}")
+    return "mocap-track " + " ".join(shlex.quote(a) for a in keep)
+
+
+def run(cfg, out_dir: str | Path) -> dict:
+    """Track the capture ``cfg`` names; write the outputs into ``out_dir``; return the summary dict.
+
+    The capture is loaded and checked before ``out_dir`` is touched (a
+    :class:`CaptureError` leaves it as it was). Cameras absent from a frame
+    (missing, blank or unreadable) are left out of that frame's scores; the
+    summary, ``run.json`` and ``states.csv`` say which and how often.
+    """
+    from .capture import load_capture
     from .config import validate
-    from .metrics import evaluate, summarise
-    from .observe import ObservationModel
-    from .scores import FrameMaps
 
     validate(cfg)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     device = _device(cfg.device.name)
     if cfg.device.threads:
         torch.set_num_threads(int(cfg.device.threads))
     torch.manual_seed(cfg.seed)
     path = resolve_capture(cfg)
-    capture = load_capture(path)
+    capture = load_capture(path)  # every check of the folder, before anything is written
+    try:
+        with _SignalGuard() as guard:
+            return _track(cfg, capture, path, out, device, guard)
+    finally:
+        capture.close()
+
+
+def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> dict:
+    from tqdm import tqdm
+
+    from .capture import Trc, write_trc
+    from .metrics import evaluate, summarise
+    from .observe import ObservationModel
+    from .scores import FrameMaps
+
     start = int(cfg.capture.start)
     if start >= capture.n_frames:
         raise CaptureError(path, f"capture.start={start} but the capture has {capture.n_frames} frames")
     stop = capture.n_frames if cfg.capture.frames is None else min(capture.n_frames, start + int(cfg.capture.frames))
+    out.mkdir(parents=True, exist_ok=True)
     body, lik, filt = _build(cfg, capture, device)
     o = cfg.observe
     obs_model = ObservationModel(
@@ -212,6 +339,8 @@ def run(cfg, out_dir: str | Path) -> dict:
 
     video = _VideoWriter(out / "overlay.mp4", capture.fps) if cfg.output.video else None
     poses, joints, rows = [], [], []
+    names = list(capture.camera_names)
+    skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
     t_stage = {"observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
     n = stop - start
     bar = tqdm(total=n, desc="tracking", unit="frame", disable=not cfg.output.progress, file=sys.stderr)
@@ -228,7 +357,15 @@ def run(cfg, out_dir: str | Path) -> dict:
                     from .render.occluders import obstacle_depth
 
                     occ = obstacle_depth(cams_obs, capture.scene.obstacles, obs.size[1], obs.size[0])
-            maps = FrameMaps.from_observations(obs, cams_obs, occluder_depth=occ, max_distance=cfg.observe.max_distance)
+            weight = None
+            if batch.present is not None and not bool(batch.present.all()):
+                weight = batch.present.to(device=device, dtype=obs.silhouette.dtype)  # absent cameras: flat scores
+                for name, why in batch.dropped:
+                    per = skipped.setdefault(name, {})
+                    per[why] = per.get(why, 0) + 1
+            maps = FrameMaps.from_observations(
+                obs, cams_obs, camera_weight=weight, occluder_depth=occ, max_distance=cfg.observe.max_distance
+            )
             t1 = time.perf_counter()
             res = filt.step(maps)
             t_stage["observations"] += t1 - t0
@@ -239,7 +376,8 @@ def run(cfg, out_dir: str | Path) -> dict:
             poses.append(pose.cpu())
             joints.append(j.cpu())
             flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < cfg.filter.lost_fit else "ok"))
-            rows.append((batch.index, res.fit, res.ess, res.seen, int(res.reinitialised), int(res.turned), flag))
+            gone = "+".join(n for n, _ in batch.dropped)
+            rows.append((batch.index, res.fit, res.ess, res.seen, int(res.reinitialised), int(res.turned), gone, flag))
             if video is not None:
                 t2 = time.perf_counter()
                 video.add(batch, cams, body, pose)
@@ -251,31 +389,45 @@ def run(cfg, out_dir: str | Path) -> dict:
             bar.update(1)
             el = time.perf_counter() - t_begin
             bar.set_postfix(fps=f"{len(poses) / max(el, 1e-9):.1f}", fit=f"{res.fit:.2f}")
-    except KeyboardInterrupt:
-        interrupted = True
-        log.warning("interrupted after %d frames: writing what was tracked", len(poses))
+    except KeyboardInterrupt as e:
+        interrupted = getattr(e, "signum", None) or int(signal.SIGINT)
+        bar.close()
+        if not poses:
+            if video is not None:
+                video.abort()
+            raise
+        log.warning("interrupted (%s) after %d frames: writing what was tracked", signal.Signals(interrupted).name, len(poses))
+    except BaseException:
+        if video is not None:
+            video.abort()
+        raise
     finally:
         bar.close()
+    if not poses:
+        raise RuntimeError("no frame was tracked")
+    guard.defer()  # a signal now waits until the results are written
+    F = len(poses)
+    J = np.stack([j.numpy() for j in joints]).astype(np.float64)
+    fps_capture = capture.fps
+    frame_numbers = np.arange(start, start + F) + 1
+    try:  # the trajectory first: it is what an interrupted run must not lose
+        write_trc(out / "trajectory.trc", Trc(list(body.joint_names), J, fps_capture, frame_numbers, (frame_numbers - 1) / fps_capture))
+    finally:
         if video is not None:
             video.close()
     elapsed = time.perf_counter() - t_begin
     for k, v in lik.timings.items():
         t_stage[f"likelihood.{k}"] = v
-    if not poses:
-        raise RuntimeError("no frame was tracked")
-
-    J = np.stack([j.numpy() for j in joints]).astype(np.float64)
     Q = np.stack([p.numpy() for p in poses]).astype(np.float64)
-    F = J.shape[0]
-    fps_capture = capture.fps
-    frame_numbers = np.arange(start, start + F) + 1
-    write_trc(out / "trajectory.trc", Trc(list(body.joint_names), J, fps_capture, frame_numbers, (frame_numbers - 1) / fps_capture))
     from .capture.c3d_io import write_c3d
 
     write_c3d(out / "trajectory.c3d", list(body.joint_names), J, fps_capture)
     _write_states(out / "states.csv", body, Q, rows, fps_capture)
     tracked_fps = F / elapsed
-    summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": interrupted}
+    skipped_summary = {n: {"frames": sum(skipped[n].values()), **skipped[n]} for n in names if n in skipped}
+    summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": bool(interrupted), "skipped_cameras": skipped_summary}
+    if interrupted:
+        summary["signal"] = int(interrupted)
     metrics = None
     if truth is not None:
         occ = [(x.start - start, x.end - start) for x in capture.scene.occlusions if x.end > start and x.start < stop]
@@ -307,17 +459,40 @@ def run(cfg, out_dir: str | Path) -> dict:
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
         "calibration_check": calib_check,
+        "skipped_cameras": skipped_summary,
+        "capture_warnings": list(capture.warnings),
     }
     _atomic_json(out / "run.json", info)
+    late = guard.release()
+    if late is not None and not interrupted:  # every frame was tracked: the results are complete
+        summary["signal"] = int(late)
     text = summarise(metrics) if metrics else f"frames: {F}  speed: {tracked_fps:.1f} frames/s (no ground truth)"
-    print(f"\nmocap-track: {path}\n{text}\nresults in {out}")
+    print(f"\nmocap-track: {path}\n{text}")
+    if skipped_summary:
+        print(_skipped_text(skipped_summary, F))
+    print(f"results in {out}")
     if interrupted:
-        print(f"interrupted: trajectory.trc holds frames {start}..{start + F - 1}; rerun with capture.start={start + F} to go on")
+        remaining = None if cfg.capture.frames is None else stop - (start + F)
+        print(
+            f"interrupted: trajectory.trc holds frames {start}..{start + F - 1} ({F} of {stop - start}); to go on from frame {start + F}, run:\n"
+            f"  {_resume_command(cfg, start + F, remaining, out)}"
+        )
     return summary
+
+
+def _skipped_text(skipped: dict, frames: int) -> str:
+    """``cameras skipped: cam2 for 12 of 60 frames (8 missing, 4 blank)``."""
+    parts = []
+    for name, d in skipped.items():
+        why = ", ".join(f"{d[r]} {r}" for r in ("missing", "blank", "unreadable") if d.get(r))
+        parts.append(f"{name} for {d['frames']} of {frames} frames ({why})")
+    return "cameras skipped: " + "; ".join(parts)
 
 
 def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:
     from PIL import Image
+
+    from .capture._io import atomic_write
 
     from .render.draw import draw_model, mosaic
 
@@ -326,17 +501,23 @@ def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:
     if truth is not None and batch.index < truth.n_frames:
         t = np.stack([truth.xyz[batch.index, truth.index(n)] if n in truth.names else np.full(3, np.nan) for n in names])
     views = draw_model(batch.images, cams, body, pose, truth=t)
-    Image.fromarray(mosaic(views)).save(folder / f"frame_{batch.index:06d}.png")
+    img = Image.fromarray(mosaic(views))
+    atomic_write(folder / f"frame_{batch.index:06d}.png", lambda f: img.save(f, format="PNG"), sync=False)
 
 
 class _VideoWriter:
-    """The overlay mosaic of every frame into an mp4 (PyAV, H.264), written under a temporary name."""
+    """The overlay mosaic of every frame into an mp4 (PyAV, H.264), written under a temporary name
+    (``capture._io.atomic_path``) and renamed to ``overlay.mp4`` when closed; dropped by :meth:`abort`."""
 
     def __init__(self, path: Path, fps: float, scale: float = 0.5):
+        from .capture._io import atomic_path
+
         self.path, self.fps, self.scale = path, fps, scale
-        self.tmp = path.with_name(f".{path.name}.tmp.mp4")
+        self._atomic = atomic_path(path)
+        self.tmp = self._atomic.__enter__()
         self.container = None
         self.stream = None
+        self._done = False
 
     def add(self, batch, cams, body, pose) -> None:
         import av
@@ -358,20 +539,45 @@ class _VideoWriter:
             self.container.mux(packet)
 
     def close(self) -> None:
-        if self.container is None:
+        if self._done:
             return
-        for packet in self.stream.encode():
-            self.container.mux(packet)
-        self.container.close()
-        os.replace(self.tmp, self.path)
-        self.container = None
+        if self.container is None:  # no frame: no video
+            self.abort()
+            return
+        try:
+            for packet in self.stream.encode():
+                self.container.mux(packet)
+            self.container.close()
+            self.container = None
+        except BaseException:
+            self.abort()
+            raise
+        self._done = True
+        self._atomic.__exit__(None, None, None)  # synced, renamed to overlay.mp4
+
+    def abort(self) -> None:
+        """Drop the unfinished video (nothing half-written is left in the run folder)."""
+        if self._done:
+            return
+        self._done = True
+        if self.container is not None:
+            try:
+                self.container.close()
+            except Exception:
+                pass
+            self.container = None
+        err = RuntimeError("overlay video abandoned")
+        try:
+            self._atomic.__exit__(RuntimeError, err, None)  # removes the temporary file
+        except RuntimeError:
+            pass
 
 
 def _write_states(path: Path, body, Q: np.ndarray, rows, fps: float) -> None:
-    header = ["frame", "time", *body.dof_names, "fit", "ess", "cameras_seeing", "reinitialised", "turned", "flag"]
+    header = ["frame", "time", *body.dof_names, "fit", "ess", "cameras_seeing", "reinitialised", "turned", "cameras_skipped", "flag"]
     body_rows = [
-        [idx, f"{idx / fps:.6f}", *(f"{x:.6f}" for x in q), f"{fit:.4f}", f"{ess:.2f}", seen, reinit, turned, flag]
-        for q, (idx, fit, ess, seen, reinit, turned, flag) in zip(Q, rows)
+        [idx, f"{idx / fps:.6f}", *(f"{x:.6f}" for x in q), f"{fit:.4f}", f"{ess:.2f}", seen, reinit, turned, gone, flag]
+        for q, (idx, fit, ess, seen, reinit, turned, gone, flag) in zip(Q, rows)
     ]
     _atomic_csv(path, [header, *body_rows])
 
@@ -406,8 +612,49 @@ def _plot_errors(path: Path, per_frame: dict, occlusions, fps: float) -> None:
     ax.set_title("Tracking error over time (grey: occlusion intervals)")
     ax.legend(loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from .capture._io import atomic_write
+
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
+
+
+def _discard_hydra_only(out_dir, job_name: str) -> bool:
+    """Remove the run folder when it holds only what Hydra wrote before the run failed (``.hydra/``, the job's log).
+
+    A capture that fails its checks leaves no run folder behind; a folder with
+    anything else in it (an earlier run's results, the user's files) is left as
+    it is. Returns whether the folder is gone.
+    """
+    import shutil
+
+    d = Path(out_dir)
+    logname = f"{job_name}.log"
+    try:
+        entries = {p.name for p in d.iterdir()}
+    except OSError:
+        return not d.exists()
+    if not entries <= {".hydra", logname}:
+        return False
+    hydra_dir = d / ".hydra"
+    if hydra_dir.is_dir() and not {p.name for p in hydra_dir.iterdir()} <= {"config.yaml", "hydra.yaml", "overrides.yaml"}:
+        return False
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        if isinstance(h, logging.FileHandler) and Path(h.baseFilename).parent.resolve() == d.resolve():
+            root.removeHandler(h)
+            h.close()
+    shutil.rmtree(hydra_dir, ignore_errors=True)
+    try:
+        (d / logname).unlink()
+    except OSError:
+        pass
+    try:
+        d.rmdir()
+    except OSError:
+        return False
+    return True
 
 
 def _hydra_entry():
@@ -430,8 +677,16 @@ def _hydra_entry():
         try:
             summary = run(cfg, out_dir)
         except (CaptureError, ConfigError) as e:
+            _discard_hydra_only(out_dir, HydraConfig.get().job.name)
             print(f"mocap-track: {e}", file=sys.stderr)
             sys.exit(2)
+        except KeyboardInterrupt as e:
+            signum = getattr(e, "signum", int(signal.SIGINT))
+            _discard_hydra_only(out_dir, HydraConfig.get().job.name)
+            print(f"mocap-track: interrupted ({signal.Signals(signum).name}) before any frame was tracked: no results", file=sys.stderr)
+            sys.exit(128 + signum)
+        if "signal" in summary:  # interrupted: the frames done are written, the exit code says which signal
+            sys.exit(128 + summary["signal"])
         return summary.get("metrics", {}).get("joints_cm", {}).get("Pelvis", {}).get("mean")
 
     _main()

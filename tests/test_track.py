@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,3 +114,110 @@ def test_cli_bad_capture_exits_2(tmp_path):
     )  # fmt: skip
     assert r.returncode == 2, r.stderr
     assert "calibration.toml" in r.stderr and "Traceback" not in r.stderr
+
+
+# ----------------------------------------------------------------------------- cameras that drop out
+def _dropout_scene(scene, root):
+    """The scene with camera cam2 missing frames 10-19 (a gap in its numbering) and cam3's frame 30 black."""
+    from PIL import Image
+
+    root.mkdir()
+    for name in ("calibration.toml", "scene.toml", "ground_truth.trc", "background"):
+        (root / name).symlink_to(scene / name)
+    for cam in ("cam1", "cam2", "cam3", "cam4"):
+        d = root / "images" / cam
+        d.mkdir(parents=True)
+        for p in sorted((scene / "images" / cam).iterdir()):
+            i = int(p.stem)
+            if cam == "cam2" and 10 <= i < 20:
+                continue
+            if cam == "cam3" and i == 30:
+                Image.fromarray(np.zeros((480, 640, 3), np.uint8)).save(d / p.name)
+                continue
+            (d / p.name).symlink_to(p)
+    return root
+
+
+def test_camera_dropping_out_is_skipped(scene, tmp_path, capsys, monkeypatch):
+    from mocap_torch.filter import FactoredFilter
+
+    weights = {}
+    real_step = FactoredFilter.step
+
+    def step(self, maps, *a, **k):
+        weights[len(weights)] = None if maps.camera_weight is None else maps.camera_weight.tolist()
+        return real_step(self, maps, *a, **k)
+
+    monkeypatch.setattr(FactoredFilter, "step", step)
+    cap = _dropout_scene(scene, tmp_path / "cap")
+    out = tmp_path / "run"
+    summary = run(_cfg(f"capture.path={cap}", "output.progress=false", "output.overlay_every=0", "output.plots=false"), out)
+    expected = {"cam2": {"frames": 10, "missing": 10}, "cam3": {"frames": 1, "blank": 1}}
+    assert summary["skipped_cameras"] == expected
+    assert json.loads((out / "run.json").read_text())["skipped_cameras"] == expected
+    assert all(weights[i] == [1.0, 0.0, 1.0, 1.0] for i in range(10, 20)), weights
+    assert weights[30] == [1.0, 1.0, 0.0, 1.0] and weights[5] is None and weights[25] is None
+    import csv
+
+    with open(out / "states.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["cameras_skipped"] for r in rows] == ["cam2" if 10 <= i < 20 else "cam3" if i == 30 else "" for i in range(FRAMES)]
+    printed = capsys.readouterr().out
+    assert "cameras skipped: cam2 for 10 of 45 frames (10 missing); cam3 for 1 of 45 frames (1 blank)" in printed
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["joints_cm"]["Pelvis"]["mean"] < 15.0, m["joints_cm"]  # tracking went on with the other three
+
+
+# ----------------------------------------------------------------------------- interrupted runs
+def _interrupt(scene, out, sig, after=3):
+    """mocap-track on the scene, sent ``sig`` once the progress bar shows ``after`` frames done."""
+    import re
+    import threading
+    import time
+
+    p = subprocess.Popen(
+        ["mocap-track", f"capture.path={scene}", f"hydra.run.dir={out}", "output.overlay_every=0", "output.plots=false"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, HYDRA_FULL_ERROR="0"),
+    )  # fmt: skip
+    err = bytearray()
+    reader = threading.Thread(target=lambda: [err.extend(chunk) for chunk in iter(lambda: p.stderr.read1(4096), b"")], daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        done = [int(n) for n in re.findall(rb"(\d+)/%d \[" % FRAMES, bytes(err))]
+        if done and max(done) >= after:
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run ended before it could be interrupted"
+    p.send_signal(sig)
+    stdout = p.stdout.read().decode()
+    rc = p.wait(timeout=120)
+    reader.join(timeout=10)
+    return rc, stdout, bytes(err).decode(errors="replace")
+
+
+@pytest.mark.parametrize("signame, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_interrupted_run_keeps_the_frames_done(scene, tmp_path, signame, code):
+    import shlex
+    import signal
+
+    out = tmp_path / "run"
+    rc, stdout, stderr = _interrupt(scene, out, getattr(signal, signame))
+    assert rc == code, (rc, stdout, stderr[-3000:])
+    assert "Traceback" not in stderr, stderr[-3000:]
+    trc = read_trc(out / "trajectory.trc")
+    assert 3 <= trc.n_frames < FRAMES and np.isfinite(trc.xyz).all()
+    np.testing.assert_array_equal(trc.frame_numbers, np.arange(1, trc.n_frames + 1))
+    info = json.loads((out / "run.json").read_text())
+    assert info["complete"] is False and info["frames"] == [0, trc.n_frames]
+    assert not [p.name for p in out.iterdir() if ".tmp" in p.name]  # nothing half-written
+    n = trc.n_frames
+    assert f"interrupted: trajectory.trc holds frames 0..{n - 1} ({n} of {FRAMES}); to go on from frame {n}, run:" in stdout
+    cmd = shlex.split(stdout.strip().splitlines()[-1])
+    assert cmd[0] == "mocap-track" and f"capture.path={scene}" in cmd and f"capture.start={n}" in cmd
+    assert f"hydra.run.dir={out}-from{n}" in cmd
+    if signame == "SIGINT":  # the printed command goes on (two frames of it, to keep the test short)
+        r = subprocess.run([*cmd, "capture.frames=2", "output.progress=false"], capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stderr[-3000:]
+        nxt = read_trc(Path(f"{out}-from{n}") / "trajectory.trc")
+        np.testing.assert_array_equal(nxt.frame_numbers, [n + 1, n + 2])

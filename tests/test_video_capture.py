@@ -1,0 +1,132 @@
+"""Video-only captures: calibration.toml and videos/<cam>.mp4, no images/, no background/.
+
+The done-when test of issue #8 item 1: a synthetic scene encoded to H.264 (lossy,
+as a phone records) and tracked without its plates, against the same scene
+tracked from its PNGs and plates.
+"""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from PIL import Image
+
+from mocap_torch.capture import load_capture
+from mocap_torch.capture.folder import _VideoSource
+from mocap_torch.config import register
+from mocap_torch.paths import config_dir
+from mocap_torch.synth import cached_scene
+from mocap_torch.track import _background, run
+
+FRAMES = 90  # the scene recorded: 3 s, so that a median over it sees the room behind the subject
+TRACKED = 60  # the frames tracked
+JOINTS = ("Pelvis", "LKnee", "LAnkle")
+RATIO, FLOOR_CM = 1.20, 1.0  # video within 20 % of the PNG run, plus 1 cm so that two ~5 cm runs are not compared on noise
+
+
+def _cfg(*overrides):
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return compose(config_name="track", overrides=list(overrides))
+
+
+def encode_videos(scene: Path, out: Path, crf: int = 14, pix_fmt: str = "yuv420p") -> Path:
+    """``out``: the scene as a video-only capture (one libx264 mp4 per camera; no images/, no background/)."""
+    import av
+
+    (out / "videos").mkdir(parents=True)
+    for name in ("calibration.toml", "scene.toml", "ground_truth.trc"):
+        shutil.copy(scene / name, out / name)
+    fps = int(round(load_capture(scene, validate_images=False).fps))
+    for cam in sorted(p.name for p in (scene / "images").iterdir()):
+        frames = sorted((scene / "images" / cam).glob("*.png"))
+        with av.open(str(out / "videos" / f"{cam}.mp4"), "w") as c:
+            s = c.add_stream("libx264", rate=fps)
+            with Image.open(frames[0]) as im:
+                s.width, s.height = im.size
+            s.pix_fmt = pix_fmt
+            s.options = {"crf": str(crf), "preset": "veryfast"}
+            for p in frames:
+                with Image.open(p) as im:
+                    rgb = np.asarray(im.convert("RGB"))
+                for pk in s.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+                    c.mux(pk)
+            for pk in s.encode():
+                c.mux(pk)
+    return out
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return cached_scene(preset="home", frames=FRAMES, seed=0)
+
+
+@pytest.fixture(scope="module")
+def video_scene(scene, tmp_path_factory):
+    return encode_videos(scene, tmp_path_factory.mktemp("video") / "cap")
+
+
+def test_video_capture_loads_in_step(scene, video_scene):
+    cap = load_capture(video_scene)
+    png = load_capture(scene)
+    assert cap.source == "videos" and not cap.has_background and not cap.has_masks
+    assert cap.n_frames == png.n_frames == FRAMES and cap.available.all() and not cap.warnings
+    assert cap.fps == png.fps
+    # frame-accurate: each decoded frame is closest to the PNG of the same index, not a neighbour
+    for i in (0, 17, FRAMES - 1):
+        v = cap.read(i).images
+        errs = {j: float((v - png.frame(j)).abs().mean()) for j in (i - 1, i, i + 1) if 0 <= j < FRAMES}
+        assert min(errs, key=errs.get) == i, errs
+        assert errs[i] < 0.02, errs
+    cap.close()
+    png.close()
+
+
+def test_streaming_never_holds_the_video(video_scene, monkeypatch, tmp_path):
+    """Frames are decoded as they are consumed (a few ahead), and the background samples a few frames only."""
+    reads: list[tuple[str, int]] = []
+    real = _VideoSource.read
+
+    def counting(self, i):
+        reads.append((self.name, i))
+        return real(self, i)
+
+    monkeypatch.setattr(_VideoSource, "read", counting)
+    cap = load_capture(video_scene, validate_images=False)
+    prefetch = 2
+    for b in cap.frames(prefetch=prefetch):
+        # the frame yielded, the prefetch ones, and the one started as it was handed over
+        assert max(i for _, i in reads) <= b.index + prefetch + 1, (b.index, max(i for _, i in reads))
+    per_cam = {}
+    for name, i in reads:
+        per_cam.setdefault(name, []).append(i)
+    assert all(sorted(v) == list(range(FRAMES)) for v in per_cam.values()), per_cam  # each frame decoded once
+    reads.clear()
+    samples = 7
+    cfg = _cfg(f"capture.path={video_scene}", f"observe.background_samples={samples}")
+    bg = _background(cfg, cap, None, tmp_path)
+    assert len(reads) == samples * len(cap.camera_names)
+    assert bg.shape == (4, 3, 240, 320)  # estimated at the processing resolution (observe.scale=0.5)
+    assert sorted(p.name for p in (tmp_path / "background").iterdir()) == [f"{n}.png" for n in cap.camera_names]
+    cap.close()
+
+
+def test_video_only_tracks_as_well_as_pngs(scene, video_scene, tmp_path):
+    """The background of the video run is estimated from frames sampled across the whole 3 s recording (a
+    1.5 s one is too short: a subject walking away from a camera covers the same pixels in most samples)."""
+    common = [f"capture.frames={TRACKED}", "output.progress=false", "output.overlay_every=0", "output.plots=false"]
+    m_png = run(_cfg(f"capture.path={scene}", *common), tmp_path / "png")["metrics"]
+    out = tmp_path / "video"
+    m_vid = run(_cfg(f"capture.path={video_scene}", *common), out)["metrics"]
+    assert sorted(p.name for p in (out / "background").iterdir()) == ["cam1.png", "cam2.png", "cam3.png", "cam4.png"]
+    assert json.loads((out / "run.json").read_text())["skipped_cameras"] == {}
+    png_cm = {j: m_png["joints_cm"][j]["mean"] for j in JOINTS}
+    vid_cm = {j: m_vid["joints_cm"][j]["mean"] for j in JOINTS}
+    assert m_png["frames"] == m_vid["frames"] == TRACKED
+    print("\nmean 3D error (cm), PNGs + plates:", {j: round(e, 2) for j, e in png_cm.items()})
+    print("mean 3D error (cm), video only:   ", {j: round(e, 2) for j, e in vid_cm.items()})
+    for j in JOINTS:
+        assert vid_cm[j] <= RATIO * png_cm[j] + FLOOR_CM, (j, vid_cm[j], png_cm[j])
