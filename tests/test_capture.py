@@ -469,6 +469,27 @@ def test_video_dropped_frames_keep_step(tmp_path, caplog):
     cap.close()
 
 
+def test_video_frame_that_does_not_decode(tmp_path, monkeypatch):
+    """A frame the decoder fails on: that camera is absent from it, and the video reads on after it."""
+    from mocap_torch.capture.folder import _VideoSource
+
+    root = tmp_path / "vid"
+    _video_capture(root, 12)
+    real = _VideoSource._convert
+
+    def convert(self, frame, k):
+        if self.name == "cam2" and k == 5:
+            raise CaptureError(self.path, f"cannot decode frame {k} (test)")
+        return real(self, frame, k)
+
+    monkeypatch.setattr(_VideoSource, "_convert", convert)
+    cap = load_capture(root)
+    got = list(cap.frames())
+    assert [b.dropped for b in got] == [(("cam2", "unreadable"),) if i == 5 else () for i in range(12)]
+    assert all(_grey(b, 1) == 8 * b.index + 23 for b in got if b.index != 5)  # in step after the failure
+    cap.close()
+
+
 def test_video_shorter_camera(tmp_path):
     root = tmp_path / "vid"
     _video_capture(root, 12, lengths={0: 9})
