@@ -89,7 +89,7 @@ class LikelihoodConfig:
     sigma: float = 0.5
     union: bool = True  # overlapping parts counted once, as a renderer draws them (sample path)
     occluders: bool = True  # leave out model points behind the obstacles scene.toml describes
-    compile: bool = False  # torch.compile the sample path (pays off for long runs and many particles)
+    compile: bool = True  # torch.compile the sample path (first run compiles ~30 s, then inductor's disk cache: seconds); falls back to eager
     profile: bool = False  # split the likelihood's time into kinematics, projection, scores (run.json)
 
 

@@ -118,5 +118,9 @@ def summarise(metrics: dict, joints=("Pelvis", "LKnee", "LAnkle")) -> str:
     if rec:
         lines.append("recovery after occlusion (s): " + ", ".join("never" if r is None else f"{r:.2f}" for r in rec))
     if "fps" in metrics:
-        lines.append(f"frames: {metrics.get('frames')}  speed: {metrics['fps']:.1f} frames/s")
+        steady = metrics.get("fps_steady")
+        lines.append(
+            f"frames: {metrics.get('frames')}  speed: {metrics['fps']:.1f} frames/s"
+            + (f" ({steady:.1f} after the first 10 frames)" if steady else "")
+        )
     return "\n".join(lines)

@@ -203,14 +203,18 @@ def run(cfg, out_dir: str | Path) -> dict:
 
     video = _VideoWriter(out / "overlay.mp4", capture.fps) if cfg.output.video else None
     poses, joints, rows = [], [], []
-    t_stage = {"observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_done: list[float] = []  # when each frame was finished
     n = stop - start
     bar = tqdm(total=n, desc="tracking", unit="frame", disable=not cfg.output.progress, file=sys.stderr)
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        for batch in capture.frames(start=start, stop=stop, device=device, masks=True):
+        stream = capture.frames(start=start, stop=stop, device=device, masks=True)
+        t_wait = time.perf_counter()
+        for batch in stream:
             t0 = time.perf_counter()
+            t_stage["frames"] += t0 - t_wait  # waiting for the decoding threads
             obs = obs_model(batch.images, batch.masks)
             if cams_obs is None:
                 cams_obs = cams.scaled(obs.scale)
@@ -240,8 +244,9 @@ def run(cfg, out_dir: str | Path) -> dict:
                 _overlay(overlay_dir, batch, cams, body, pose, truth, body.joint_names)
                 t_stage["overlays"] += time.perf_counter() - t2
             bar.update(1)
-            el = time.perf_counter() - t_begin
-            bar.set_postfix(fps=f"{len(poses) / max(el, 1e-9):.1f}", fit=f"{res.fit:.2f}")
+            t_wait = time.perf_counter()
+            t_done.append(t_wait)
+            bar.set_postfix(fps=f"{len(poses) / max(t_wait - t_begin, 1e-9):.1f}", fit=f"{res.fit:.2f}")
     except KeyboardInterrupt:
         interrupted = True
         log.warning("interrupted after %d frames: writing what was tracked", len(poses))
@@ -266,7 +271,8 @@ def run(cfg, out_dir: str | Path) -> dict:
     write_c3d(out / "trajectory.c3d", list(body.joint_names), J, fps_capture)
     _write_states(out / "states.csv", body, Q, rows, fps_capture)
     tracked_fps = F / elapsed
-    summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": interrupted}
+    steady_fps = _steady_fps(t_done)
+    summary = {"frames": F, "fps": tracked_fps, "fps_steady": steady_fps, "capture": str(path), "interrupted": interrupted}
     metrics = None
     if truth is not None:
         occ = [(x.start - start, x.end - start) for x in capture.scene.occlusions if x.end > start and x.start < stop]
@@ -274,7 +280,7 @@ def run(cfg, out_dir: str | Path) -> dict:
         sub = Trc(sub.names, sub.xyz[start : start + F], sub.rate, sub.frame_numbers[start : start + F], sub.times[start : start + F])
         metrics = evaluate(J, list(body.joint_names), sub, cams.to("cpu"), occ, fps_capture)
         per_frame = metrics.pop("per_frame")
-        metrics.update(fps=tracked_fps, frames=F)
+        metrics.update(fps=tracked_fps, fps_steady=steady_fps, frames=F)
         metrics["occlusions"] = [list(x) for x in occ]
         _atomic_json(out / "metrics.json", metrics)
         _write_errors(out / "errors.csv", per_frame, start)
@@ -293,6 +299,7 @@ def run(cfg, out_dir: str | Path) -> dict:
         "frames": [start, start + F],
         "elapsed_s": elapsed,
         "fps": tracked_fps,
+        "fps_steady": steady_fps,
         "stage_s": t_stage,
         "command": sys.argv,
         "config_hash": config_hash(cfg),
@@ -304,6 +311,13 @@ def run(cfg, out_dir: str | Path) -> dict:
     if interrupted:
         print(f"interrupted: trajectory.trc holds frames {start}..{start + F - 1}; rerun with capture.start={start + F} to go on")
     return summary
+
+
+def _steady_fps(t_done: list[float], skip: int = 10) -> float | None:
+    """Frames per second after the first ``skip`` frames (the first frame's search and torch.compile's warm-up), or None for short runs."""
+    if len(t_done) < 2 * skip:
+        return None
+    return (len(t_done) - skip) / max(t_done[-1] - t_done[skip - 1], 1e-9)
 
 
 def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:

@@ -124,8 +124,13 @@ class Likelihood(nn.Module):
             nearest lookups only.
         profile: accumulate seconds per stage (kinematics, projection, scores)
             in ``timings`` (synchronising CUDA when ``device_sync`` is set).
-        compile: run the sample path through ``torch.compile`` (one graph for
-            every partial body; the first call compiles, tens of seconds).
+            Compiled, the lattice and its lookups are one fused kernel: its
+            time is the ``scores`` stage (rendering the sample lattice included).
+        compile: run the sample path through ``torch.compile``: one graph for
+            every partial body and particle count (the particle dimension is
+            dynamic); the first call compiles (tens of seconds, seconds once
+            inductor's on-disk cache is warm). Where compiling fails (no C++
+            compiler, an unsupported backend) it warns once and runs eager.
     """
 
     def __init__(
@@ -147,7 +152,7 @@ class Likelihood(nn.Module):
     ):
         super().__init__()
         self.union = bool(union)
-        self.profile = bool(profile) and not compile  # compiled stages are one kernel: no split
+        self.profile = bool(profile)
         self.device_sync = False
         self.timings: dict[str, float] = {}
         self.body = body
@@ -163,11 +168,10 @@ class Likelihood(nn.Module):
         self.O = OrientationScore(T_O)
         self._part_weights: dict = {}
         self.compiled = bool(compile)
-        # two compiled stages: fused as one graph, inductor recomputes the
-        # kinematics inside the per-point loops, which is slower than both together
-        wrap = (lambda f: torch.compile(f, dynamic=None)) if compile else (lambda f: f)
-        self._project = wrap(self._project_impl)
-        self._sample = wrap(self._sample_impl)
+        # separate compiled stages: fused as one graph, inductor recomputes the
+        # kinematics inside the per-point loops, which is slower than apart
+        self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._sample_impl}
+        self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
 
     def _tick(self, stage: str, t0: float) -> float:
         """With ``profile``, add the time since ``t0`` to ``timings[stage]``; returns now."""
@@ -177,19 +181,43 @@ class Likelihood(nn.Module):
         self.timings[stage] = self.timings.get(stage, 0.0) + t - t0
         return t
 
-    def _project_impl(self, q, cameras):
-        """Poses -> capsules ``(8, V, L, P)`` (end points, pixel radii, depths) and validity ``(V, L, P)``."""
+    def _run(self, stage: str, *args):
+        """One stage, compiled when asked (falling back to eager if compiling fails), timed with ``profile``."""
         t = time.perf_counter() if self.profile else 0.0
-        kin = self.body(q)
+        fn = self._compiled.get(stage)
+        if fn is None:
+            out = self._stages[stage](*args)
+        else:
+            dim = 0 if stage != "scores" else args[0].ndim - 1  # the particle dimension of the first input
+            if args[0].shape[dim] > 1:
+                # it changes between calls (init search, filter, benchmark): one dynamic graph, no recompiles
+                torch._dynamo.maybe_mark_dynamic(args[0], dim)
+            try:
+                out = fn(*args)
+            except Exception as e:  # compile errors surface at the first call
+                out = self._stages[stage](*args)  # raises as eager would, if the input is at fault
+                import warnings
+
+                warnings.warn(f"torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); the likelihood runs eager")
+                self._compiled = {}
         if self.profile:
-            t = self._tick("kinematics", t)
-        proj = project_parts(kin.axes, kin.radii, cameras)
+            self._tick(stage, t)
+        return out
+
+    def _kinematics_impl(self, q):
+        """Poses ``(P, D)`` -> part axes ``(P, L, 2, 3)`` in the world."""
+        return self.body(q).axes
+
+    def _projection_impl(self, axes, cameras):
+        """Part axes -> capsules ``(8, V, L, P)`` (end points, pixel radii, depths) and validity ``(V, L, P)``."""
+        proj = project_parts(axes, self.body.radii, cameras)
         e, r, z = proj.ends, proj.radii, proj.depth
         caps = torch.stack([e[..., 0, 0], e[..., 0, 1], e[..., 1, 0], e[..., 1, 1], r[..., 0], r[..., 1], z[..., 0], z[..., 1]])
-        out = caps.permute(0, 2, 3, 1).contiguous(), proj.valid.permute(1, 2, 0).contiguous()
-        if self.profile:
-            self._tick("projection", t)
-        return out
+        return caps.permute(0, 2, 3, 1).contiguous(), proj.valid.permute(1, 2, 0).contiguous()
+
+    def _project(self, q, cameras):
+        """Poses -> capsules and validity (:meth:`_projection_impl`)."""
+        return self._run("projection", self._run("kinematics", q), cameras)
 
     def _sample_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders):
         return lattice_scores(
@@ -212,11 +240,7 @@ class Likelihood(nn.Module):
         if self.lookup == "bilinear":
             return self._sample_bilinear(q, part_weight, maps.cameras, *args)
         caps, valid = self._project(q, maps.cameras)
-        t = time.perf_counter() if self.profile else 0.0
-        out = self._sample(caps, valid, part_weight, *args, maps.occluder_depth)
-        if self.profile:
-            self._tick("scores", t)
-        return out
+        return self._run("scores", caps, valid, part_weight, *args, maps.occluder_depth)
 
     def part_weight(self, parts) -> torch.Tensor:
         """``(L,)`` 1 for the selected parts (all when ``parts`` is None), cached per selection."""
