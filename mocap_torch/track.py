@@ -46,7 +46,7 @@ def config_hash(cfg) -> str:
     from omegaconf import OmegaConf
 
     d = OmegaConf.to_container(cfg, resolve=True)
-    for k in ("output", "hydra"):
+    for k in ("output", "hydra", "check"):  # what is written and checked, not what is computed
         d.pop(k, None)
     d.get("device", {}).pop("threads", None)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]

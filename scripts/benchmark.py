@@ -3,7 +3,7 @@
 
     python scripts/benchmark.py                       # everything, a table on stdout
     python scripts/benchmark.py --json bench.json     # and the figures as JSON
-    python scripts/benchmark.py --only likelihood --compile
+    python scripts/benchmark.py --only likelihood --eager
 
 Sections:
 
@@ -11,11 +11,15 @@ Sections:
   ``full`` model, on ``../shared/data/sequenceB_1`` (four real 640x480 images
   and masks; observation maps precomputed at half resolution), for 1,000,
   4,000 and 20,000 particles, with 1 and 2 CPU threads (and CUDA when there is
-  one); eager and, with ``--compile``, torch.compile'd.
-- tracking: frames per second end to end (observations included) on the
-  default scene at 640x480 input, PCO + Ad (50) and PCO + Sd (200), and the
-  split of a frame's time by stage.
-- scaling: how the likelihood's time grows with particles, cameras, image size.
+  one); torch.compile'd (the default) and, with ``--eager``, eager too; the
+  parts summed as the paper and the C++ reference do (``union=False``) and
+  their union (``union=True``, the tracker's default).
+- tracking: frames per second end to end (PNG decoding and observations
+  included) on the default scene at 640x480 input, PCO + Ad (50) and PCO + Sd
+  (200), with 1 and 2 torch threads: over the whole run (the first frame's
+  search and torch.compile's warm-up included) and after the first 10 frames,
+  and the split of a frame's time by stage.
+- scaling: how the default likelihood's time grows with particles, cameras, image size.
 - memory: peak resident memory of tracking runs of growing length.
 
 Every figure is measured here, on this machine, and printed with it.
@@ -108,16 +112,14 @@ def bench_likelihood(args) -> list[dict]:
     for device in devices:
         maps = _sequence_maps(device)
         body = load_body("full", device=device)
-        for compiled in [False] + ([True] if args.compile else []):
+        for compiled in [True] + ([False] if args.eager else []):
             for union in (False, True):
-                if union and compiled:
-                    continue  # the union's pair tests are measured eager only
                 lik = Likelihood(body, "PC", union=union, compile=compiled)
                 for threads in ([1, 2] if device == "cpu" else [torch.get_num_threads()]):
                     torch.set_num_threads(threads)
                     for n in args.particles:
-                        if union and n > args.union_max:
-                            continue
+                        if union and not compiled and n > args.union_max:
+                            continue  # eager pair tests of 20,000 particles need ~8 GB
                         q = _poses(body, n)
                         with torch.no_grad():
                             dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s)
@@ -135,7 +137,18 @@ def bench_likelihood(args) -> list[dict]:
     return rows
 
 
-def bench_tracking(args) -> tuple[list[dict], list[dict]]:
+STAGES = (
+    ("frames", "frames: waiting for the PNG decoding threads"),
+    ("observations", "observations: silhouettes, edges, distance maps"),
+    ("likelihood.kinematics", "kinematics"),
+    ("likelihood.projection", "projection of the capsules"),
+    ("likelihood.scores", "rendering + scores: the sample lattice and its lookups, one fused kernel"),
+    ("diffusion", "resampling and diffusion"),
+    ("init", "initialisation search (first frame)"),
+)
+
+
+def bench_tracking(args) -> list[dict]:
     """End-to-end frame rate of mocap-track on the default scene, by stage."""
     from hydra import compose, initialize_config_dir
 
@@ -145,24 +158,38 @@ def bench_tracking(args) -> tuple[list[dict], list[dict]]:
 
     register()
     rows = []
-    frames = args.frames
-    for scores, diffusion, particles in (("PCO", "adaptive", 50), ("PCO", "static", 200)):
-        over = [
-            f"scores={scores}", f"diffusion={diffusion}", f"diffusion.particles={particles}",
-            f"capture.frames={frames}", "output.overlay_every=0", "output.plots=false", "output.progress=false",
-            f"device.threads={args.threads}", "likelihood.profile=true",
-        ]  # fmt: skip
-        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-            cfg = compose(config_name="track", overrides=over)
-        out = Path(args.workdir) / f"track_{scores}_{diffusion}"
-        summary = run(cfg, out)
-        info = json.loads((out / "run.json").read_text())
-        st = info["stage_s"]
-        n = summary["frames"]
-        split = {k: 1e3 * v / n for k, v in st.items() if v > 0}
-        row = {"scores": scores, "diffusion": diffusion, "particles": particles, "fps": summary["fps"], "frames": n, "ms_per_frame": split}
-        rows.append(row)
-        print(f"  tracking {scores} {diffusion:8} {particles:4d} particles: {summary['fps']:6.1f} frames/s; ms/frame " + ", ".join(f"{k} {v:.1f}" for k, v in split.items()), flush=True)
+    for threads in args.tracking_threads:
+        for scores, diffusion, particles in (("PCO", "adaptive", 50), ("PCO", "static", 200)):
+            over = [
+                f"scores={scores}", f"diffusion={diffusion}", f"diffusion.particles={particles}",
+                f"capture.frames={args.frames}", "output.overlay_every=0", "output.plots=false", "output.progress=false",
+                f"device.threads={threads}", "likelihood.profile=true", "resume=false",
+            ]  # fmt: skip
+            with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+                cfg = compose(config_name="track", overrides=over)
+            out = Path(args.workdir) / f"track_{scores}_{diffusion}_{threads}"
+            summary = run(cfg, out)
+            info = json.loads((out / "run.json").read_text())
+            n = summary["frames"]
+            st = info["stage_s"]
+            split = {k: 1e3 * st.get(k, 0.0) / n for k, _ in STAGES}
+            total = 1e3 * info["elapsed_s"] / n
+            likelihood_rest = 1e3 * st.get("likelihood", 0.0) / n - sum(split[k] for k in split if k.startswith("likelihood."))
+            split["likelihood.fusion"] = max(likelihood_rest, 0.0)
+            split["other"] = max(total - sum(split.values()), 0.0)
+            row = {
+                "scores": scores, "diffusion": diffusion, "particles": particles, "threads": threads,
+                "fps": summary["fps"], "fps_steady": summary.get("fps_steady"), "frames": n, "ms_per_frame": split,
+                "errors_cm": {j: summary.get("metrics", {}).get("joints_cm", {}).get(j, {}).get("mean") for j in ("Pelvis", "LKnee", "LAnkle")},
+            }  # fmt: skip
+            rows.append(row)
+            print(
+                f"  tracking {scores} {diffusion:8} {particles:4d} particles, {threads} thread(s): {summary['fps']:6.1f} frames/s "
+                f"over the run, {row['fps_steady'] or float('nan'):6.1f} after the first 10 frames",
+                flush=True,
+            )
+            for k, label in STAGES + (("likelihood.fusion", "softmax fusion and the rest of the likelihood call"), ("other", "other (estimate, fit, outputs, Python)")):
+                print(f"      {split[k]:7.2f} ms/frame  {label}", flush=True)
     return rows
 
 
@@ -173,7 +200,7 @@ def bench_scaling(args) -> list[dict]:
     rows = []
     torch.set_num_threads(args.threads)
     body = load_body("full")
-    lik = Likelihood(body, "PC")
+    lik = Likelihood(body, "PC", compile=True, union=True)  # the tracker's defaults
     base = _sequence_maps("cpu")
 
     def one(kind, value, maps, n):
@@ -181,9 +208,11 @@ def bench_scaling(args) -> list[dict]:
         with torch.no_grad():
             dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s / 2)
         rows.append({"axis": kind, "value": value, "particles": n, "cameras": len(maps.cameras), "ms": dt * 1e3})
-        print(f"  scaling {kind:9} {value!s:>9}: {dt * 1e3:9.2f} ms", flush=True)
+        evals = n * len(maps.cameras) / dt
+        rows[-1]["evals_per_s"] = evals
+        print(f"  scaling {kind:9} {value!s:>9}: {dt * 1e3:9.2f} ms  ({evals:12,.0f} evals/s)", flush=True)
 
-    for n in (50, 200, 1000, 4000, 20000):
+    for n in (50, 200, 1000, 4000, 20000):  # noqa: B007
         one("particles", n, base, n)
     for v in (1, 2, 4, 8):
         one("cameras", v, _sequence_maps("cpu", views=v), 1000)
@@ -236,7 +265,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--only", nargs="+", choices=["likelihood", "tracking", "scaling", "memory"])
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 4000, 20000])
-    ap.add_argument("--compile", action="store_true", help="also measure the torch.compile'd likelihood")
+    ap.add_argument("--eager", action="store_true", help="also measure the eager (not compiled) likelihood")
+    ap.add_argument("--tracking-threads", type=int, nargs="+", default=[1, 2], help="torch threads of the tracking runs")
     ap.add_argument("--union-max", type=int, default=4000, help="largest particle count measured with likelihood.union (slow)")
     ap.add_argument("--threads", type=int, default=2, help="CPU threads for tracking and scaling")
     ap.add_argument("--frames", type=int, default=150, help="frames of the default scene to track")
@@ -259,7 +289,7 @@ def main(argv=None) -> int:
         print("tracking (default scene, 640x480 input):")
         result["tracking"] = bench_tracking(args)
     if "scaling" in todo:
-        print(f"scaling (full model, P + C, {args.threads} threads):")
+        print(f"scaling (full model, P + C, compiled, union of parts, {args.threads} threads; 1,000 particles unless the particles vary):")
         result["scaling"] = bench_scaling(args)
     if "memory" in todo:
         print("memory (default run, PCO + Ad 50):")
