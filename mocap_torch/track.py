@@ -59,7 +59,7 @@ def config_hash(cfg) -> str:
     from omegaconf import OmegaConf
 
     d = OmegaConf.to_container(cfg, resolve=True)
-    for k in ("output", "hydra"):
+    for k in ("output", "hydra", "check"):  # what is written and checked, not what is computed
         d.pop(k, None)
     d.get("device", {}).pop("threads", None)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
@@ -341,14 +341,18 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
     poses, joints, rows = [], [], []
     names = list(capture.camera_names)
     skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
-    t_stage = {"observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_done: list[float] = []  # when each frame was finished
     n = stop - start
     bar = tqdm(total=n, desc="tracking", unit="frame", disable=not cfg.output.progress, file=sys.stderr)
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        for batch in capture.frames(start=start, stop=stop, device=device, masks=True):
+        stream = capture.frames(start=start, stop=stop, device=device, masks=True)
+        t_wait = time.perf_counter()
+        for batch in stream:
             t0 = time.perf_counter()
+            t_stage["frames"] += t0 - t_wait  # waiting for the decoding threads
             obs = obs_model(batch.images, batch.masks)
             if cams_obs is None:
                 cams_obs = cams.scaled(obs.scale)
@@ -387,8 +391,9 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
                 _overlay(overlay_dir, batch, cams, body, pose, truth, body.joint_names)
                 t_stage["overlays"] += time.perf_counter() - t2
             bar.update(1)
-            el = time.perf_counter() - t_begin
-            bar.set_postfix(fps=f"{len(poses) / max(el, 1e-9):.1f}", fit=f"{res.fit:.2f}")
+            t_wait = time.perf_counter()
+            t_done.append(t_wait)
+            bar.set_postfix(fps=f"{len(poses) / max(t_wait - t_begin, 1e-9):.1f}", fit=f"{res.fit:.2f}")
     except KeyboardInterrupt as e:
         interrupted = getattr(e, "signum", None) or int(signal.SIGINT)
         bar.close()
@@ -425,7 +430,11 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
     _write_states(out / "states.csv", body, Q, rows, fps_capture)
     tracked_fps = F / elapsed
     skipped_summary = {n: {"frames": sum(skipped[n].values()), **skipped[n]} for n in names if n in skipped}
-    summary = {"frames": F, "fps": tracked_fps, "capture": str(path), "interrupted": bool(interrupted), "skipped_cameras": skipped_summary}
+    steady_fps = _steady_fps(t_done)
+    summary = {
+        "frames": F, "fps": tracked_fps, "fps_steady": steady_fps, "capture": str(path),
+        "interrupted": bool(interrupted), "skipped_cameras": skipped_summary,
+    }  # fmt: skip
     if interrupted:
         summary["signal"] = int(interrupted)
     metrics = None
@@ -435,7 +444,7 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
         sub = Trc(sub.names, sub.xyz[start : start + F], sub.rate, sub.frame_numbers[start : start + F], sub.times[start : start + F])
         metrics = evaluate(J, list(body.joint_names), sub, cams.to("cpu"), occ, fps_capture)
         per_frame = metrics.pop("per_frame")
-        metrics.update(fps=tracked_fps, frames=F)
+        metrics.update(fps=tracked_fps, fps_steady=steady_fps, frames=F)
         metrics["occlusions"] = [list(x) for x in occ]
         _atomic_json(out / "metrics.json", metrics)
         _write_errors(out / "errors.csv", per_frame, start)
@@ -454,6 +463,7 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
         "frames": [start, start + F],
         "elapsed_s": elapsed,
         "fps": tracked_fps,
+        "fps_steady": steady_fps,
         "stage_s": t_stage,
         "command": sys.argv,
         "config_hash": config_hash(cfg),
@@ -487,6 +497,13 @@ def _skipped_text(skipped: dict, frames: int) -> str:
         why = ", ".join(f"{d[r]} {r}" for r in ("missing", "blank", "unreadable") if d.get(r))
         parts.append(f"{name} for {d['frames']} of {frames} frames ({why})")
     return "cameras skipped: " + "; ".join(parts)
+
+
+def _steady_fps(t_done: list[float], skip: int = 10) -> float | None:
+    """Frames per second after the first ``skip`` frames (the first frame's search and torch.compile's warm-up), or None for short runs."""
+    if len(t_done) < 2 * skip:
+        return None
+    return (len(t_done) - skip) / max(t_done[-1] - t_done[skip - 1], 1e-9)
 
 
 def _overlay(folder: Path, batch, cams, body, pose, truth, names) -> None:
