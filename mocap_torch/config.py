@@ -30,6 +30,7 @@ class CaptureConfig:
     scene_seed: int = 0
     frames: Optional[int] = None  # track only the first N frames
     start: int = 0
+    decode: str = "process"  # process: frames decoded in a child process (no GIL shared with the tracker); thread: in threads of this one
 
 
 @dataclass
@@ -56,7 +57,7 @@ class DiffusionConfig:
 @dataclass
 class DeviceConfig:
     name: str = "cpu"  # cpu | cuda | auto
-    threads: Optional[int] = None  # torch CPU threads (None: torch's default)
+    threads: Optional[int] = None  # torch CPU threads (None: one per core but the one the decoding process takes)
 
 
 @dataclass
@@ -172,6 +173,7 @@ def validate(cfg) -> None:
         _positive(c.scene_frames, "capture.scene_frames", integer=True)
     if c.start < 0:
         raise ConfigError(f"capture.start must be >= 0, got {c.start}")
+    _choice(c.decode, ("process", "thread"), "capture.decode")
     if not (str(cfg.body.name).endswith(".urdf")):
         _choice(cfg.body.name, BODY_MODELS, "body")
     if cfg.body.height is not None:

@@ -293,6 +293,11 @@ def run(cfg, out_dir: str | Path) -> dict:
     device = _device(cfg.device.name)
     if cfg.device.threads:
         torch.set_num_threads(int(cfg.device.threads))
+    elif cfg.capture.decode == "process" and device.type == "cpu":
+        # the decoding process keeps a core busy: torch's threads waiting on it at
+        # every parallel region cost more than they give (2 cores: 26.5 frames/s
+        # with 1 thread, 18.8 with 2, scripts/benchmark.py)
+        torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
     torch.manual_seed(cfg.seed)
     path = resolve_capture(cfg)
     capture = load_capture(path)  # every check of the folder, before anything is written
@@ -343,12 +348,18 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
     skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
     t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
     t_done: list[float] = []  # when each frame was finished
+    at_steady: dict[str, float] = {}
     n = stop - start
     bar = tqdm(total=n, desc="tracking", unit="frame", disable=not cfg.output.progress, file=sys.stderr)
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        stream = capture.frames(start=start, stop=stop, device=device, masks=True)
+        if cfg.capture.decode == "process":
+            from .capture.prefetch import process_frames
+
+            stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True))
+        else:
+            stream = capture.frames(start=start, stop=stop, device=device, masks=True)
         t_wait = time.perf_counter()
         for batch in stream:
             t0 = time.perf_counter()
@@ -393,6 +404,8 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
             bar.update(1)
             t_wait = time.perf_counter()
             t_done.append(t_wait)
+            if len(t_done) == STEADY_AFTER:  # the stage times from here on are the steady state's
+                at_steady = {**t_stage, **{f"likelihood.{k}": v for k, v in lik.timings.items()}}
             bar.set_postfix(fps=f"{len(poses) / max(t_wait - t_begin, 1e-9):.1f}", fit=f"{res.fit:.2f}")
     except KeyboardInterrupt as e:
         interrupted = getattr(e, "signum", None) or int(signal.SIGINT)
@@ -465,6 +478,8 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
         "fps": tracked_fps,
         "fps_steady": steady_fps,
         "stage_s": t_stage,
+        "stage_s_steady": {k: v - at_steady[k] for k, v in t_stage.items() if k in at_steady} if at_steady else None,
+        "steady_frames": max(len(t_done) - STEADY_AFTER, 0),
         "command": sys.argv,
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
@@ -499,7 +514,18 @@ def _skipped_text(skipped: dict, frames: int) -> str:
     return "cameras skipped: " + "; ".join(parts)
 
 
-def _steady_fps(t_done: list[float], skip: int = 10) -> float | None:
+def _on(batch, device):
+    """A frame batch on ``device`` (the decoding process hands CPU tensors over)."""
+    if device.type == "cpu":
+        return batch
+    masks = None if batch.masks is None else batch.masks.to(device)
+    return batch._replace(images=batch.images.to(device), masks=masks)
+
+
+STEADY_AFTER = 10  # frames: the first frame's search and torch.compile's warm-up are over
+
+
+def _steady_fps(t_done: list[float], skip: int = STEADY_AFTER) -> float | None:
     """Frames per second after the first ``skip`` frames (the first frame's search and torch.compile's warm-up), or None for short runs."""
     if len(t_done) < 2 * skip:
         return None

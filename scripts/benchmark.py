@@ -144,7 +144,7 @@ STAGES = (
     ("likelihood.projection", "projection of the capsules"),
     ("likelihood.scores", "rendering + scores: the sample lattice and its lookups, one fused kernel"),
     ("diffusion", "resampling and diffusion"),
-    ("init", "initialisation search (first frame)"),
+    ("init", "initialisation search (re-initialisations)"),
 )
 
 
@@ -170,16 +170,16 @@ def bench_tracking(args) -> list[dict]:
             out = Path(args.workdir) / f"track_{scores}_{diffusion}_{threads}"
             summary = run(cfg, out)
             info = json.loads((out / "run.json").read_text())
-            n = summary["frames"]
-            st = info["stage_s"]
+            # the split of a steady frame (after the first 10: the search and torch.compile's warm-up)
+            st, n = info["stage_s_steady"], info["steady_frames"]
             split = {k: 1e3 * st.get(k, 0.0) / n for k, _ in STAGES}
-            total = 1e3 * info["elapsed_s"] / n
+            total = 1e3 / summary["fps_steady"]
             likelihood_rest = 1e3 * st.get("likelihood", 0.0) / n - sum(split[k] for k in split if k.startswith("likelihood."))
             split["likelihood.fusion"] = max(likelihood_rest, 0.0)
             split["other"] = max(total - sum(split.values()), 0.0)
             row = {
                 "scores": scores, "diffusion": diffusion, "particles": particles, "threads": threads,
-                "fps": summary["fps"], "fps_steady": summary.get("fps_steady"), "frames": n, "ms_per_frame": split,
+                "fps": summary["fps"], "fps_steady": summary.get("fps_steady"), "frames": summary["frames"], "ms_per_frame": split,
                 "errors_cm": {j: summary.get("metrics", {}).get("joints_cm", {}).get(j, {}).get("mean") for j in ("Pelvis", "LKnee", "LAnkle")},
             }  # fmt: skip
             rows.append(row)
@@ -188,6 +188,7 @@ def bench_tracking(args) -> list[dict]:
                 f"over the run, {row['fps_steady'] or float('nan'):6.1f} after the first 10 frames",
                 flush=True,
             )
+            print(f"      {total:7.2f} ms per steady frame:", flush=True)
             for k, label in STAGES + (("likelihood.fusion", "softmax fusion and the rest of the likelihood call"), ("other", "other (estimate, fit, outputs, Python)")):
                 print(f"      {split[k]:7.2f} ms/frame  {label}", flush=True)
     return rows

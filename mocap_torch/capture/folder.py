@@ -20,13 +20,12 @@ at load, one line naming the file and the problem.
 
 from __future__ import annotations
 
-import io
 import logging
 import os
 import re
 import struct
+import sys
 import threading
-import zlib
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -35,11 +34,6 @@ from typing import Iterator, NamedTuple, Sequence
 import numpy as np
 import torch
 from PIL import Image
-
-try:  # libspng: the fast path for the common 8-bit PNGs; Pillow reads everything else
-    import pyspng as _spng
-except ImportError:  # pragma: no cover - a platform without pyspng wheels
-    _spng = None
 
 from ..cameras import Cameras
 from ..errors import CaptureError
@@ -144,44 +138,10 @@ def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
         raise CaptureError(path, f"truncated PNG (the {what} ends before its IEND chunk, after {size} bytes)")
 
 
-def _png_intact(data: memoryview) -> bool:
-    """Every chunk of a PNG complete with a matching CRC, up to ``IEND`` (libspng as pyspng builds it does not check)."""
-    pos, size = 8, len(data)
-    while pos + 12 <= size:
-        n = int.from_bytes(data[pos : pos + 4], "big")
-        end = pos + 12 + n
-        if end > size or zlib.crc32(data[pos + 4 : pos + 8 + n]) != int.from_bytes(data[pos + 8 + n : end], "big"):
-            return False
-        if data[pos + 4 : pos + 8] == b"IEND":
-            return True
-        pos = end
-    return False
-
-
-def _decode_fast(data: bytes) -> np.ndarray | None:
-    """8-bit grey or RGB, non-interlaced PNGs through libspng (pyspng), about 1.5x faster than Pillow; None for others."""
-    if _spng is None or len(data) < 33 or data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
-        return None
-    depth, colour, interlace = data[24], data[25], data[28]
-    if depth != 8 or colour not in (0, 2) or interlace != 0:
-        return None
-    if not _png_intact(memoryview(data)):
-        raise ValueError("broken PNG (a chunk is truncated or its CRC does not match)")
-    return _spng.load(data)
-
-
 def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
     """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked."""
     try:
-        data = path.read_bytes()
-        arr = _decode_fast(data)
-        if arr is not None:
-            arr = arr[..., 0] if arr.ndim == 3 and arr.shape[-1] == 1 else arr
-            h, w = arr.shape[:2]
-            if (w, h) != expect:
-                raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
-            return arr
-        with Image.open(io.BytesIO(data)) as im:
+        with Image.open(path) as im:
             im.load()
             mode = im.mode
             if mode in ("L", "RGB"):
@@ -194,9 +154,7 @@ def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
                 arr = np.asarray(im.convert("RGB"))
     except FileNotFoundError:
         raise CaptureError(path, f"missing {what}") from None
-    except CaptureError:
-        raise
-    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError
+    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...
         raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
     if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
         arr = arr.copy()
@@ -216,6 +174,11 @@ def _fill_image(out: torch.Tensor, arr: np.ndarray) -> torch.Tensor:
     uploaded and converted on the device.
     """
     a = arr[..., None] if arr.ndim == 2 else arr  # (H, W, c)
+    if out.dtype == torch.uint8:  # the 8-bit values as they are (16-bit files rounded), rgb only
+        if a.dtype != np.uint8:
+            a = np.rint(a * 255.0).clip(0, 255).astype(np.uint8)
+        out.numpy()[...] = np.moveaxis(a, -1, 0)
+        return out
     if out.device.type != "cpu":
         t = torch.from_numpy(np.ascontiguousarray(a)).to(out.device, non_blocking=False).permute(2, 0, 1)
         if t.shape[0] == 3 and out.shape[0] == 1:
@@ -273,6 +236,21 @@ def _av_problem(e: Exception) -> str:
     if strerror:
         return f"{strerror}; not a video, or a truncated or damaged one"
     return f"{type(e).__name__}: {e}"
+
+
+def _background_priority() -> None:
+    """Lower this decoding thread's scheduling priority (Linux, where niceness is per thread).
+
+    Decoding ahead must not take the cores from the thread that uses the frames:
+    with one decoding thread per camera, four of them runnable beside the
+    tracker on two cores left it a fraction of one, and its observation stage
+    ran 2.5x slower than alone. Niced, they fill the cores the tracker leaves idle.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+        except (OSError, AttributeError):
+            pass
 
 
 def _channels(mode: str) -> int:
@@ -770,7 +748,8 @@ class Capture:
             with self._pools_lock:
                 if self._pools is None:
                     self._pools = [
-                        ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"capture-{n}") for n in self.camera_names
+                        ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"capture-{n}", initializer=_background_priority)
+                        for n in self.camera_names
                     ]
         return self._pools[v]
 
@@ -812,10 +791,10 @@ class Capture:
             _zero(img_out[v])
         why[v] = reason
 
-    def _submit(self, i: int, mode: str | None, device, want_mask: bool):
+    def _submit(self, i: int, mode: str | None, device, want_mask: bool, dtype: torch.dtype = torch.float32):
         """Start decoding frame ``i`` (one task per camera, each into its slice of the output)."""
         V, (w, h) = len(self._sources), self.image_size
-        img = torch.empty((V, _channels(mode), h, w), dtype=torch.float32, device=device) if mode is not None else None
+        img = torch.empty((V, _channels(mode), h, w), dtype=dtype, device=device) if mode is not None else None
         mask = torch.empty((V, 1, h, w), dtype=torch.float32, device=device) if want_mask else None
         why: list = [None] * V
         futs = [self._pool(v).submit(self._load_view, v, i, img, mask, why) for v in range(V)]
@@ -873,8 +852,13 @@ class Capture:
         mode: str = "rgb",
         masks: bool = True,
         prefetch: int = 2,
+        dtype: torch.dtype = torch.float32,
     ) -> Iterator[FrameBatch]:
         """Stream :class:`FrameBatch` items over ``range(n_frames)[start:stop:step]``.
+
+        ``dtype=torch.uint8`` (CPU, rgb) gives the images as their 8-bit values
+        instead of float32 in [0, 1]: a quarter of the bytes to move, no
+        conversion in the decoding threads (the decoding process uses it).
 
         The next ``prefetch`` frames are decoded in background threads while the
         caller works on the current one; ``masks`` is None without ``masks/`` or
@@ -883,17 +867,19 @@ class Capture:
         never an exception.
         """
         mode = self._mode(mode)
+        if dtype not in (torch.float32, torch.uint8) or (dtype == torch.uint8 and (mode != "rgb" or torch.device(device or "cpu").type != "cpu")):
+            raise ValueError(f"frames come as torch.float32, or torch.uint8 for rgb on the CPU; got {dtype}, mode {mode!r}, device {device}")
         indices = range(self.n_frames)[slice(start, stop, step)]
-        return self._stream(indices, device, mode, bool(masks) and self.has_masks, max(0, int(prefetch)))
+        return self._stream(indices, device, mode, bool(masks) and self.has_masks, max(0, int(prefetch)), dtype)
 
-    def _stream(self, indices: range, device, mode: str, want_mask: bool, prefetch: int) -> Iterator[FrameBatch]:
+    def _stream(self, indices: range, device, mode: str, want_mask: bool, prefetch: int, dtype=torch.float32) -> Iterator[FrameBatch]:
         it = iter(indices)
         pending: deque = deque()
 
         def submit_next() -> None:
             i = next(it, None)
             if i is not None:
-                pending.append((i, self._submit(i, mode, device, want_mask)))
+                pending.append((i, self._submit(i, mode, device, want_mask, dtype)))
 
         try:
             for _ in range(prefetch + 1):

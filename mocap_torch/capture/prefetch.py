@@ -1,0 +1,133 @@
+"""Frames decoded in a child process and handed over through shared memory.
+
+:meth:`Capture.frames` decodes ahead in threads of the caller's process. PNG
+and video decoders hold Python's GIL for part of their work, and every time
+the tracker's thread gives the GIL up around a torch operation (thousands per
+frame) a decoding thread may take it and keep it until the interpreter's
+switch interval: measured on two cores, the tracker's observation stage ran
+1.5 to 3x slower beside its own decoding threads than alone. A child process
+has a GIL of its own.
+
+:func:`process_frames` yields the same :class:`~.folder.FrameBatch` stream as
+``Capture.frames``: the child opens the capture (already checked by the
+caller), streams it with its decoding threads and copies each frame into one
+of a few shared-memory slots (8-bit, a quarter of the bytes), which the caller
+converts to float32 and gives back. Errors in the child come back as the same
+exception (a :class:`~mocap_torch.errors.CaptureError` stays one); a child
+that dies is reported, never waited for forever.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+from pathlib import Path
+from typing import Iterator
+
+import torch
+
+from ..errors import CaptureError
+from .folder import Capture, FrameBatch
+
+__all__ = ["process_frames"]
+
+_POLL_S = 0.5  # how often a waiting side checks that the other is still there
+
+
+def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks, free, ready, parent: int) -> None:
+    """The decoding process: stream the capture into the shared slots."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the child
+    logging.getLogger("mocap_torch").setLevel(logging.ERROR)  # the parent has said what loading says
+    torch.set_num_threads(1)
+    cap = None
+    try:
+        cap = Capture(root, validate_images=False)
+        start, stop = indices
+        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=torch.uint8):
+            while True:
+                try:
+                    k = free.get(timeout=_POLL_S)
+                    break
+                except queue.Empty:
+                    if os.getppid() != parent:
+                        return  # the parent is gone
+            if k is None:
+                return
+            images[k].copy_(batch.images)
+            if want_masks and batch.masks is not None:
+                masks[k].copy_(batch.masks)
+            present = None if batch.present is None else batch.present.tolist()
+            ready.put(("frame", k, batch.index, batch.masks is not None, present, tuple(batch.dropped)))
+        ready.put(("end",))
+    except BaseException as e:  # noqa: BLE001 - everything goes back to the parent
+        try:
+            ready.put(("error", e))
+        except Exception:
+            ready.put(("error", RuntimeError(f"{type(e).__name__}: {e}")))
+    finally:
+        if cap is not None:
+            cap.close()
+
+
+def process_frames(capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3) -> Iterator[FrameBatch]:
+    """``capture.frames(start, stop, masks=masks)`` (CPU float32 frames), decoded in a child process.
+
+    The child sends 8-bit frames; the batches hold float32 images in [0, 1],
+    the same values ``Capture.frames`` gives.
+    """
+    stop = capture.n_frames if stop is None else min(int(stop), capture.n_frames)
+    V, (w, h) = len(capture.camera_names), capture.image_size
+    want_masks = bool(masks) and capture.has_masks
+    ctx = torch.multiprocessing.get_context("spawn")
+    images = torch.empty((slots, V, 3, h, w), dtype=torch.uint8).share_memory_()  # 8-bit: a quarter of the bytes
+    mask_buf = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
+    free, ready = ctx.Queue(), ctx.Queue()
+    for k in range(slots):
+        free.put(k)
+    proc = ctx.Process(
+        target=_child,
+        args=(str(capture.root), (int(start), int(stop)), want_masks, images, mask_buf, free, ready, os.getpid()),
+        daemon=True,
+        name="mocap-decode",
+    )
+    proc.start()
+    held = None
+    try:
+        while True:
+            if held is not None:
+                free.put(held)
+                held = None
+            while True:
+                try:
+                    msg = ready.get(timeout=_POLL_S)
+                    break
+                except queue.Empty:
+                    if not proc.is_alive():
+                        raise CaptureError(Path(capture.root), f"the frame decoding process died (exit code {proc.exitcode})") from None
+            if msg[0] == "end":
+                return
+            if msg[0] == "error":
+                raise msg[1]
+            _, k, index, has_masks, present, dropped = msg
+            held = k
+            yield FrameBatch(
+                index,
+                images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
+                mask_buf[k].clone() if has_masks else None,
+                None if present is None else torch.tensor(present, dtype=torch.bool),
+                dropped,
+            )
+    finally:
+        try:
+            free.put(None)
+        except Exception:
+            pass
+        proc.join(timeout=2.0)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(timeout=2.0)
+        for q in (free, ready):
+            q.cancel_join_thread()  # nothing left in them matters
+            q.close()

@@ -1,0 +1,47 @@
+"""Frames decoded in a child process: the same stream as Capture.frames, errors brought back."""
+
+import shutil
+
+import pytest
+import torch
+
+from mocap_torch.capture import load_capture
+from mocap_torch.capture.prefetch import process_frames
+from mocap_torch.errors import CaptureError
+from mocap_torch.synth import cached_scene
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return cached_scene(preset="home", frames=12, seed=0)
+
+
+def test_same_frames_as_the_threads(scene):
+    cap = load_capture(scene)
+    ref = list(cap.frames(start=2, stop=9))
+    got = list(process_frames(cap, 2, 9))
+    assert [b.index for b in got] == [b.index for b in ref] == list(range(2, 9))
+    for a, b in zip(ref, got):
+        assert b.images.dtype == torch.float32 and torch.equal(a.images, b.images)
+        assert torch.equal(a.present, b.present) and a.dropped == b.dropped
+        assert (a.masks is None) == (b.masks is None)
+
+
+def test_a_dropped_camera_comes_through(scene, tmp_path):
+    root = tmp_path / "cap"
+    shutil.copytree(scene, root)
+    (root / "images" / "cam2" / "000004.png").unlink()  # cam2 dropped frame 4
+    cap = load_capture(root)
+    got = {b.index: b for b in process_frames(cap, 0, 8)}
+    assert got[4].present.tolist() == [True, False, True, True]
+    assert got[4].dropped == (("cam2", "missing"),)
+    assert bool(got[3].present.all())
+
+
+def test_an_error_in_the_child_is_the_same_error(scene, tmp_path):
+    root = tmp_path / "cap"
+    shutil.copytree(scene, root)
+    cap = load_capture(root)
+    (root / "calibration.toml").write_text("not [toml")  # broken after the parent checked it
+    with pytest.raises(CaptureError, match="calibration.toml"):
+        list(process_frames(cap, 0, 4))
