@@ -31,7 +31,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -62,20 +61,29 @@ def machine() -> dict:
     }
 
 
-def _time(fn, min_s: float = 1.0, warmup: int = 2) -> float:
+def _time(fn, min_s: float = 1.0, warmup: int = 2, windows: int = 3) -> float:
+    """Seconds per call: the fastest of ``windows`` windows of at least ``min_s`` each.
+
+    These machines share their cores with other tenants; the fastest window is
+    the figure least disturbed by them (as ``timeit`` advises).
+    """
     for _ in range(warmup):
         fn()
-    if torch.cuda.is_available():
-        torch.cuda.synchronize()
-    n, t0 = 0, time.perf_counter()
-    while True:
-        fn()
-        n += 1
+    best = float("inf")
+    for _ in range(windows):
         if torch.cuda.is_available():
             torch.cuda.synchronize()
-        el = time.perf_counter() - t0
-        if el >= min_s and n >= 3:
-            return el / n
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            el = time.perf_counter() - t0
+            if el >= min_s and n >= 3:
+                break
+        best = min(best, el / n)
+    return best
 
 
 def _sequence_maps(device, scale=0.5, views=None):

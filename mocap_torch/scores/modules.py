@@ -131,6 +131,10 @@ class Likelihood(nn.Module):
             dynamic); the first call compiles (tens of seconds, seconds once
             inductor's on-disk cache is warm). Where compiling fails (no C++
             compiler, an unsupported backend) it warns once and runs eager.
+        chunk: particles scored per kernel call on the sample path; more are
+            scored in blocks of this many, whose per-point buffers stay in the
+            caches (in one call, 4,000 particles ran about 25 % slower per
+            particle than 1,000 on our 2-core machines).
     """
 
     def __init__(
@@ -149,6 +153,7 @@ class Likelihood(nn.Module):
         compile: bool = False,
         union: bool = True,
         profile: bool = False,
+        chunk: int = 1024,
     ):
         super().__init__()
         self.union = bool(union)
@@ -167,10 +172,18 @@ class Likelihood(nn.Module):
         self.C = ChamferScore(T_C)
         self.O = OrientationScore(T_O)
         self._part_weights: dict = {}
+        self.chunk = int(chunk)
+        if self.chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
         self.compiled = bool(compile)
         # separate compiled stages: fused as one graph, inductor recomputes the
         # kinematics inside the per-point loops, which is slower than apart
         self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._sample_impl}
+        if compile:
+            # every Likelihood shares these functions' compiled variants (body, cameras,
+            # map size, selection): a sweep or benchmark in one process needs more
+            # than dynamo's default 8 before it would fall back to eager
+            torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
         self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
 
     def _tick(self, stage: str, t0: float) -> float:
@@ -239,6 +252,11 @@ class Likelihood(nn.Module):
         args = (maps.silhouette, maps.silhouette_area, maps.distance, maps.max_distance)
         if self.lookup == "bilinear":
             return self._sample_bilinear(q, part_weight, maps.cameras, *args)
+        if q.shape[0] > self.chunk:
+            # blocks of particles whose per-point buffers stay in the caches; the
+            # scores are per particle, so the result is the same
+            outs = [self._image_kernel(c, part_weight, maps) for c in q.split(self.chunk)]
+            return tuple(None if o[0] is None else torch.cat(o) for o in zip(*outs))
         caps, valid = self._project(q, maps.cameras)
         return self._run("scores", caps, valid, part_weight, *args, maps.occluder_depth)
 
