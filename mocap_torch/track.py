@@ -291,9 +291,10 @@ def run(cfg, out_dir: str | Path) -> dict:
     validate(cfg)
     out = Path(out_dir)
     device = _device(cfg.device.name)
+    decode = _decode_mode(cfg)
     if cfg.device.threads:
         torch.set_num_threads(int(cfg.device.threads))
-    elif cfg.capture.decode == "process" and device.type == "cpu":
+    elif decode == "process" and device.type == "cpu":
         # the decoding process keeps a core busy: torch's threads waiting on it at
         # every parallel region cost more than they give (2 cores: 26.5 frames/s
         # with 1 thread, 18.8 with 2, scripts/benchmark.py)
@@ -354,7 +355,7 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        if cfg.capture.decode == "process":
+        if _decode_mode(cfg) == "process":
             from .capture.prefetch import process_frames
 
             stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True))
@@ -512,6 +513,17 @@ def _skipped_text(skipped: dict, frames: int) -> str:
         why = ", ".join(f"{d[r]} {r}" for r in ("missing", "blank", "unreadable") if d.get(r))
         parts.append(f"{name} for {d['frames']} of {frames} frames ({why})")
     return "cameras skipped: " + "; ".join(parts)
+
+
+def _decode_mode(cfg) -> str:
+    """``capture.decode``, or ``thread`` where this process cannot start the decoding process (a joblib worker)."""
+    if cfg.capture.decode == "process":
+        from .capture.prefetch import can_spawn
+
+        if not can_spawn():
+            log.debug("frames decoded in threads: this process cannot start the decoding process")
+            return "thread"
+    return cfg.capture.decode
 
 
 def _on(batch, device):

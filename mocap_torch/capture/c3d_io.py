@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 
 import numpy as np
 
@@ -36,5 +37,9 @@ def write_c3d(path: str | os.PathLike, names, xyz: np.ndarray, rate: float) -> N
         pts[:, 3] = np.where(known, 0.0, -1.0)  # residual: -1 = missing
         writer.add_frames([(pts, empty)])
     buf = io.BytesIO()
-    writer.write(buf)
+    with warnings.catch_warnings():
+        # the c3d package warns "No analog data found in file." for every
+        # trajectory-only file: what we write on purpose, not a problem
+        warnings.filterwarnings("ignore", message="No analog data found", category=UserWarning)
+        writer.write(buf)
     atomic_write_bytes(path, buf.getvalue())

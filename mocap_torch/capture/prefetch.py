@@ -31,14 +31,19 @@ import torch
 from ..errors import CaptureError
 from .folder import Capture, FrameBatch
 
-__all__ = ["process_frames"]
+__all__ = ["process_frames", "can_spawn"]
 
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
 
 
 def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks, free, ready, parent: int) -> None:
     """The decoding process: stream the capture into the shared slots."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the child
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        # Ctrl-C or a killed job reach the whole process group: the parent handles
+        # them (writes what was tracked) and ends the child, which also ends when
+        # the parent is gone
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
     logging.getLogger("mocap_torch").setLevel(logging.ERROR)  # the parent has said what loading says
     torch.set_num_threads(1)
     cap = None
@@ -69,6 +74,18 @@ def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks,
     finally:
         if cap is not None:
             cap.close()
+
+
+def can_spawn() -> bool:
+    """Whether this process can start the decoding process.
+
+    Not from a daemonic process (which may have no children), nor where another
+    library has set a start method of its own (joblib's ``loky`` workers): a
+    spawned child re-reads the global start method and fails on one it does not know.
+    """
+    import multiprocessing as mp
+
+    return not mp.current_process().daemon and mp.get_start_method(allow_none=True) in (None, "spawn", "fork", "forkserver")
 
 
 def process_frames(capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3) -> Iterator[FrameBatch]:

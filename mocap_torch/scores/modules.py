@@ -8,6 +8,7 @@ at) to log-weight increments ``(P,)``.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -209,8 +210,6 @@ class Likelihood(nn.Module):
                 out = fn(*args)
             except Exception as e:  # compile errors surface at the first call
                 out = self._stages[stage](*args)  # raises as eager would, if the input is at fault
-                import warnings
-
                 warnings.warn(f"torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); the likelihood runs eager")
                 self._compiled = {}
         if self.profile:
