@@ -110,12 +110,8 @@ def process_frames(capture: Capture, start: int = 0, stop: int | None = None, ma
         name="mocap-decode",
     )
     proc.start()
-    held = None
     try:
         while True:
-            if held is not None:
-                free.put(held)
-                held = None
             while True:
                 try:
                     msg = ready.get(timeout=_POLL_S)
@@ -128,14 +124,15 @@ def process_frames(capture: Capture, start: int = 0, stop: int | None = None, ma
             if msg[0] == "error":
                 raise msg[1]
             _, k, index, has_masks, present, dropped = msg
-            held = k
-            yield FrameBatch(
+            batch = FrameBatch(
                 index,
                 images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
                 mask_buf[k].clone() if has_masks else None,
                 None if present is None else torch.tensor(present, dtype=torch.bool),
                 dropped,
             )
+            free.put(k)  # copied out: the child may decode into it again
+            yield batch
     finally:
         try:
             free.put(None)
