@@ -304,12 +304,12 @@ def run(cfg, out_dir: str | Path) -> dict:
     capture = load_capture(path)  # every check of the folder, before anything is written
     try:
         with _SignalGuard() as guard:
-            return _track(cfg, capture, path, out, device, guard)
+            return _track(cfg, capture, path, out, device, guard, decode)
     finally:
         capture.close()
 
 
-def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> dict:
+def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard, decode: str) -> dict:
     from tqdm import tqdm
 
     from .capture import Trc, write_trc
@@ -355,7 +355,7 @@ def _track(cfg, capture, path: Path, out: Path, device, guard: _SignalGuard) -> 
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        if _decode_mode(cfg) == "process":
+        if decode == "process":
             from .capture.prefetch import process_frames
 
             stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True))
