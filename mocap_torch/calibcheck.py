@@ -2,7 +2,7 @@
 
 A wrong or mis-ordered calibration fails nowhere: the tracker follows garbage.
 This module carves a coarse visual hull of a few frames' silhouettes over the
-floor area (:func:`mocap_torch.filter.floor_bounds`, 0 to 2.2 m high) and
+floor area (:func:`mocap_torch.cameras.floor_bounds`, 0 to 2.2 m high) and
 projects it back, so that a camera whose calibration disagrees with the others
 is named before tracking starts.
 
@@ -50,14 +50,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 import itertools
+import logging
 import math
+import time
 from dataclasses import dataclass
 from typing import Sequence
 
 import torch
 import torch.nn.functional as F
 
-from .cameras import Cameras
+from .cameras import Cameras, floor_bounds
 
 __all__ = ["CalibrationCheck", "check_calibration", "check_capture", "frame_indices"]
 
@@ -297,7 +299,6 @@ class _Rig:
     """
 
     def __init__(self, cams: Cameras, sils: list, judged: list, voxel: float, height: float, boxes, grid=None) -> None:
-        from .filter.factored import floor_bounds
 
         self.cams, self.sils, self.judged, self.voxel, self.height, self.boxes = cams, sils, judged, voxel, height, boxes
         self.grid = grid if grid is not None else _Grid(cams, floor_bounds(cams), height, voxel, 3)
@@ -403,7 +404,7 @@ def check_calibration(
             camera casts no vote on the voxels they hide from it.
         voxel: the fine voxel side, metres (cells of ``3 * voxel`` are culled first).
         height: the top of the carved volume, metres (the floor area is
-            :func:`mocap_torch.filter.floor_bounds` of the cameras).
+            :func:`mocap_torch.cameras.floor_bounds` of the cameras).
         threshold: a set of cameras agrees when every one's leave-one-out score
             (median over the frames of ``max(precision, recall)``) is at least this.
         min_area, max_area: a camera is judged on a frame when its silhouette
@@ -414,8 +415,6 @@ def check_calibration(
     Returns:
         a :class:`CalibrationCheck`; it never raises on disagreeing cameras.
     """
-    import time
-
     t0 = time.perf_counter()
     sils = _as_frames(silhouettes)
     V = len(cameras)
@@ -456,7 +455,6 @@ def check_calibration(
         seen = max(int(j.sum()) for j in judged)
         return result(False, True, none, none, none, f"not judged: at most {seen} of the {V} cameras saw the subject on frames {', '.join(map(str, frames))} (the check needs 3)")
 
-    from .filter.factored import floor_bounds
 
     x0, x1, y0, y1 = floor_bounds(cameras)
     if max(x1 - x0, y1 - y0) > MAX_FLOOR:
@@ -561,9 +559,6 @@ def check_capture(
     message goes to ``logger`` (a warning when the rig disagrees). It never
     raises: an error becomes a result that says the check was skipped.
     """
-    import logging
-    import time
-
     log = logger or logging.getLogger("mocap_torch.calibcheck")
     t0 = time.perf_counter()
     idx = frame_indices(capture.n_frames, capture.fps, start, count, span_s)

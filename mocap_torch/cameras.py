@@ -27,7 +27,7 @@ from typing import Sequence
 
 import torch
 
-__all__ = ["Cameras", "rodrigues", "rotation_to_rodrigues", "distort", "undistort"]
+__all__ = ["Cameras", "rodrigues", "rotation_to_rodrigues", "distort", "undistort", "floor_bounds"]
 
 
 def _check_last(x: torch.Tensor, n: int, name: str) -> None:
@@ -279,3 +279,17 @@ class Cameras:
         d_cam = torch.cat([xy, torch.ones_like(xy[..., :1])], -1)
         d = torch.einsum("vji,...vj->...vi", self.R, d_cam)  # R^T d
         return self.centres, d / d.norm(dim=-1, keepdim=True)
+
+
+def floor_bounds(cameras: Cameras, margin: float = 0.3) -> tuple[float, float, float, float]:
+    """The floor area the cameras watch, ``(x0, x1, y0, y1)``: the box of their ground positions, shrunk by ``margin``.
+
+    Falls back to 3 m around the cameras' centroid when the box is degenerate
+    (narrower than 0.5 m: cameras in a row, or one camera).
+    """
+    c = cameras.centres[:, :2].double()
+    lo, hi = c.min(0).values + margin, c.max(0).values - margin
+    if bool(((hi - lo) < 0.5).any()):
+        mid = c.mean(0)
+        lo, hi = mid - 3.0, mid + 3.0
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])

@@ -1,27 +1,79 @@
-"""Structured configs of ``mocap-track`` (dataclasses in Hydra's ConfigStore) and their validation.
+"""The structured configs of ``mocap-track``, mirrored from the settings of the objects they build.
 
-The YAML files in ``conf/`` choose among options; these dataclasses fix the
-keys and types, and :func:`validate` checks every value before any work is
-done, with a message that lists the allowed choices.
+Each config node that builds an object has exactly the fields of that
+object's settings dataclass, with its defaults (stated once, in the class):
+
+| node | builds |
+| --- | --- |
+| ``diffusion`` (``adaptive`` or ``static``) | :class:`~mocap_torch.filter.AdaptiveDiffusion`, :class:`~mocap_torch.filter.StaticDiffusion` |
+| ``filter`` | :class:`~mocap_torch.filter.FilterSettings` |
+| ``scores.name``, ``temperatures``, ``likelihood`` | :class:`~mocap_torch.scores.LikelihoodSettings` (``likelihood`` adds ``compile`` and ``profile``, which do not change results) |
+| ``observe`` | :class:`~mocap_torch.observe.ObserveSettings` |
+| ``body`` | :func:`~mocap_torch.body.load_body` (``name``, ``height``) |
+
+:func:`settings` builds them from a composed config, which checks every
+value in one place (each class's ``__post_init__``); :func:`validate` adds the
+checks of the run's own nodes (``capture``, ``device``, ``output``,
+``check``). A bad value fails before any work with a :class:`ConfigError`
+naming the key and, for a choice, the allowed values.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
+import types
+import typing
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
 
-__all__ = ["TrackConfig", "register", "validate", "ConfigError"]
+from ._checks import check_choice, check_positive, check_range
+from .body import BODY_MODELS
+from .filter import AdaptiveDiffusion, FilterSettings, StaticDiffusion
+from .observe import ObserveSettings
+from .scores import LikelihoodSettings, Temperatures, parse_scores
+
+__all__ = ["TrackConfig", "TrackSettings", "register", "settings", "validate", "ConfigError", "mirror", "DIFFUSION_NODES"]
 
 PRESETS = ("home", "occlusion", "open")
+DIFFUSION_NODES = {"adaptive": AdaptiveDiffusion, "static": StaticDiffusion}
 
 
 class ConfigError(ValueError):
     """A configuration value that cannot be used."""
 
 
+def _plain(tp):
+    """A type OmegaConf takes: ``X | None`` -> ``Optional[X]`` (recursively in tuples)."""
+    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return Optional[_plain(args[0])] if len(args) == 1 else Any
+    if typing.get_origin(tp) is tuple:
+        return typing.Tuple[tuple(_plain(a) for a in typing.get_args(tp))]
+    return tp
+
+
+def mirror(cls, name: str, exclude=(), extra: dict | None = None) -> type:
+    """A mutable dataclass with the init fields of the (frozen) settings class ``cls``, their types and defaults.
+
+    Hydra needs mutable nodes; mirroring keeps the keys one to one with the
+    class and its defaults stated once. ``extra`` adds ``{name: (type, default)}``.
+    """
+    hints = typing.get_type_hints(cls)
+    spec = []
+    for f in dataclasses.fields(cls):
+        if not f.init or f.name in exclude:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        spec.append((f.name, _plain(hints[f.name]), field(default=default)))
+    for k, (tp, default) in (extra or {}).items():
+        spec.append((k, tp, field(default=default)))
+    return dataclasses.make_dataclass(name, spec)
+
+
+# ---------------------------------------------------------------- the nodes
 @dataclass
 class CaptureConfig:
     path: Optional[str] = None  # a capture folder; None: a synthetic scene (preset) or the default scene
@@ -35,7 +87,7 @@ class CaptureConfig:
 
 @dataclass
 class BodyConfig:
-    name: str = "paper8"
+    name: str = "paper8"  # paper8 | full | a .urdf path
     height: Optional[float] = None  # None: scene.toml's subject height, else the reference 1.75 m
 
 
@@ -45,76 +97,17 @@ class ScoresConfig:
 
 
 @dataclass
-class DiffusionConfig:
-    name: str = "adaptive"
-    particles: int = 50  # adaptive: the particle count; static: N x K
-    noise: float = 0.5  # adaptive: noise sd as a fraction of the per-frame max step
-    scheme: str = "systematic"  # adaptive: resampling scheme
-    points: int = 10  # static: K points per surviving particle
-    span: float = 1.0  # static: half-width of the explored interval / max step
-
-
-@dataclass
 class DeviceConfig:
     name: str = "cpu"  # cpu | cuda | auto
     threads: Optional[int] = None  # torch CPU threads (None: one per core but the one the decoding process takes)
 
 
 @dataclass
-class Temperatures:
-    P: float = 0.3
-    C: float = 1.0
-    O: float = 0.05
-
-
-@dataclass
-class ObserveConfig:
-    scale: float = 0.5
-    threshold: float = 0.1
-    background_method: str = "difference"
-    morph_kernel: int = 3
-    edge_method: str = "sobel"
-    edges: str = "near_silhouette"
-    distance_method: str = "fast"
-    max_distance: float = 30.0
-    background_samples: int = 25  # frames sampled when the background is estimated
-
-
-@dataclass
-class LikelihoodConfig:
-    path: str = "samples"  # samples | dense
-    lookup: str = "nearest"  # nearest | bilinear
-    n_along: int = 6
-    n_across: int = 3
-    n_outline: int = 6
-    sigma: float = 0.5
-    union: bool = True  # overlapping parts counted once, as a renderer draws them (sample path)
-    occluders: bool = True  # leave out model points behind the obstacles scene.toml describes
-    compile: bool = True  # torch.compile the sample path (first run compiles ~30 s, then inductor's disk cache: seconds); falls back to eager
-    profile: bool = False  # split the likelihood's time into kinematics, projection, scores (run.json)
-
-
-@dataclass
-class FilterConfig:
-    estimate: str = "mean"  # mean | best
-    orientation_lag: int = 5  # m
-    predict: str = "none"  # none (random walk, the paper) | velocity (constant velocity, damped)
-    predict_gain: float = 0.8
-    turn_speed: float = 0.3
-    lost_fit: float = 0.2
-    lost_frames: int = 10
-    init_grid: float = 0.1
-    init_passes: int = 5  # factor-tree passes on the frame of a (re)initialisation
-    root_parts: str = "whole"  # whole: the torso factor is weighted with the whole body, limbs as they were; own: its own parts only (strictly factored)
-
-
-@dataclass
 class OutputConfig:
     overlay_every: int = 50  # draw the model over the cameras every k-th frame (0: never)
-    video: bool = False  # overlay.mp4: the model over the four views, every frame (costs ~40 ms a frame)
+    video: bool = False  # overlay.mp4: the model over the four views, every frame
     plots: bool = True
     progress: bool = True
-    save_particles: bool = False
 
 
 @dataclass
@@ -124,14 +117,24 @@ class CheckConfig:
     calibration_threshold: float = 0.7  # a camera whose agreement with the others' hull is below this is named
 
 
+TemperaturesConfig = mirror(Temperatures, "TemperaturesConfig")
+ObserveConfig = mirror(ObserveSettings, "ObserveConfig")
+LikelihoodConfig = mirror(
+    LikelihoodSettings, "LikelihoodConfig", exclude=("scores", "temperatures"),
+    extra={"compile": (bool, True), "profile": (bool, False)},  # compile: torch.compile the sample path; profile: time its stages (run.json)
+)  # fmt: skip
+FilterConfig = mirror(FilterSettings, "FilterConfig")
+DIFFUSION_CONFIGS = {name: mirror(cls, f"{name.capitalize()}DiffusionConfig") for name, cls in DIFFUSION_NODES.items()}
+
+
 @dataclass
 class TrackConfig:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     body: BodyConfig = field(default_factory=BodyConfig)
     scores: ScoresConfig = field(default_factory=ScoresConfig)
-    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    diffusion: Any = MISSING  # conf/diffusion/{adaptive,static}.yaml: the nodes of DIFFUSION_CONFIGS
     device: DeviceConfig = field(default_factory=DeviceConfig)
-    temperatures: Temperatures = field(default_factory=Temperatures)
+    temperatures: TemperaturesConfig = field(default_factory=TemperaturesConfig)
     observe: ObserveConfig = field(default_factory=ObserveConfig)
     likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
@@ -142,83 +145,82 @@ class TrackConfig:
 
 
 def register() -> None:
-    """Put the schema into Hydra's ConfigStore as ``track_schema``."""
-    ConfigStore.instance().store(name="track_schema", node=TrackConfig)
+    """Put the schemas into Hydra's ConfigStore: ``track_schema`` and ``schema/diffusion/{adaptive,static}``."""
+    cs = ConfigStore.instance()
+    cs.store(name="track_schema", node=TrackConfig)
+    for name, node in DIFFUSION_CONFIGS.items():
+        cs.store(group="schema/diffusion", name=name, node=node)
 
 
-def _choice(value, allowed, what):
-    if value not in allowed:
-        raise ConfigError(f"{what}={value!r} is not allowed; choose one of {list(allowed)}")
+# ---------------------------------------------------------------- building and checking
+@dataclass(frozen=True)
+class TrackSettings:
+    """The settings objects a track config builds (see the module docstring)."""
+
+    body: str
+    height: float | None
+    likelihood: LikelihoodSettings
+    diffusion: AdaptiveDiffusion | StaticDiffusion
+    filter: FilterSettings
+    observe: ObserveSettings
+    compile: bool = True
+    profile: bool = False
 
 
-def _positive(value, what, integer=False):
-    ok = value is not None and (value > 0) and math.isfinite(value)
-    if not ok or (integer and int(value) != value):
-        raise ConfigError(f"{what} must be a positive {'integer' if integer else 'number'}, got {value!r}")
+def _node(cfg, key: str) -> dict:
+    n = cfg[key] if isinstance(cfg, (dict, DictConfig)) else getattr(cfg, key)
+    return OmegaConf.to_container(n, resolve=True) if isinstance(n, DictConfig) else dict(n)
 
 
-def validate(cfg) -> None:
-    """Check every value of a composed track config; raises :class:`ConfigError` naming the key."""
-    from .body import BODY_MODELS
-    from .filter import DIFFUSIONS, RESAMPLERS
-    from .observe import BACKGROUND_METHODS, DISTANCE_METHODS, EDGE_METHODS, EDGE_MODES
-    from .scores import parse_scores
+def _build(prefix: str, fn, **kw):
+    """``fn(**kw)``, its ValueError turned into a ConfigError naming the config key."""
+    try:
+        return fn(**kw)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{prefix}{e}") from None
 
+
+def settings(cfg) -> TrackSettings:
+    """The settings objects of a composed track config; raises :class:`ConfigError` naming the key of a bad value."""
+    body = _node(cfg, "body")
+    name = str(body["name"])
+    if not name.endswith(".urdf"):
+        _build("", check_choice, value=name, allowed=BODY_MODELS, what="body")
+    if body.get("height") is not None:
+        _build("", check_positive, value=body["height"], what="body.height")
+    scores = _node(cfg, "scores")["name"]
+    _build("scores: ", parse_scores, selection=scores)
+    temperatures = _build("temperatures.", Temperatures, **_node(cfg, "temperatures"))
+    lk = _node(cfg, "likelihood")
+    compile_, profile = bool(lk.pop("compile")), bool(lk.pop("profile"))
+    likelihood = _build("likelihood.", LikelihoodSettings, scores=scores, temperatures=temperatures, **lk)
+    d = _node(cfg, "diffusion")
+    _build("", check_choice, value=d.get("name"), allowed=tuple(DIFFUSION_NODES), what="diffusion")
+    diffusion = _build("diffusion.", DIFFUSION_NODES[d["name"]], **d)
+    filt = _build("filter.", FilterSettings, **_node(cfg, "filter"))
+    obs = _build("observe.", ObserveSettings, **_node(cfg, "observe"))
+    return TrackSettings(name, body.get("height"), likelihood, diffusion, filt, obs, compile_, profile)
+
+
+def validate(cfg) -> TrackSettings:
+    """Check every value of a composed track config; returns its :func:`settings`, raises :class:`ConfigError` naming the key."""
+    out = settings(cfg)
     c = cfg.capture
     if c.preset is not None:
-        _choice(c.preset, PRESETS, "capture.preset")
-    if c.frames is not None:
-        _positive(c.frames, "capture.frames", integer=True)
-    if c.scene_frames is not None:
-        _positive(c.scene_frames, "capture.scene_frames", integer=True)
+        _build("capture.", check_choice, value=c.preset, allowed=PRESETS, what="preset")
+    for k in ("frames", "scene_frames"):
+        if c[k] is not None:
+            _build("capture.", check_positive, value=c[k], what=k, integer=True)
     if c.start < 0:
         raise ConfigError(f"capture.start must be >= 0, got {c.start}")
-    _choice(c.decode, ("process", "thread"), "capture.decode")
-    if not (str(cfg.body.name).endswith(".urdf")):
-        _choice(cfg.body.name, BODY_MODELS, "body")
-    if cfg.body.height is not None:
-        _positive(cfg.body.height, "body.height")
-    try:
-        parse_scores(cfg.scores.name)
-    except ValueError as e:
-        raise ConfigError(f"scores: {e}") from None
-    d = cfg.diffusion
-    _choice(d.name, tuple(DIFFUSIONS), "diffusion")
-    _positive(d.particles, "diffusion.particles", integer=True)
-    _choice(d.scheme, tuple(RESAMPLERS), "diffusion.scheme")
-    _positive(d.points, "diffusion.points", integer=True)
-    if d.name == "static" and d.particles % d.points:
-        raise ConfigError(f"static diffusion needs diffusion.particles to be a multiple of diffusion.points ({d.points}), got {d.particles}")
-    if not d.noise >= 0:
-        raise ConfigError(f"diffusion.noise must be >= 0, got {d.noise}")
-    _positive(d.span, "diffusion.span")
-    _choice(cfg.device.name, ("cpu", "cuda", "auto"), "device")
-    for k in ("P", "C", "O"):
-        _positive(getattr(cfg.temperatures, k), f"temperatures.{k}")
-    o = cfg.observe
-    _positive(o.scale, "observe.scale")
-    if o.scale > 1:
-        raise ConfigError(f"observe.scale must be at most 1, got {o.scale}")
-    _choice(o.background_method, tuple(BACKGROUND_METHODS), "observe.background_method")
-    _choice(o.edge_method, tuple(EDGE_METHODS), "observe.edge_method")
-    _choice(o.edges, tuple(EDGE_MODES), "observe.edges")
-    _choice(o.distance_method, tuple(DISTANCE_METHODS), "observe.distance_method")
-    _positive(o.max_distance, "observe.max_distance")
-    lk = cfg.likelihood
-    _choice(lk.path, ("samples", "dense"), "likelihood.path")
-    _choice(lk.lookup, ("nearest", "bilinear"), "likelihood.lookup")
-    for k in ("n_along", "n_across", "n_outline"):
-        _positive(getattr(lk, k), f"likelihood.{k}", integer=True)
-    f = cfg.filter
-    _choice(f.estimate, ("mean", "best"), "filter.estimate")
-    _choice(f.predict, ("none", "velocity"), "filter.predict")
-    _choice(f.root_parts, ("whole", "own"), "filter.root_parts")
-    _positive(f.orientation_lag, "filter.orientation_lag", integer=True)
-    _positive(f.init_passes, "filter.init_passes", integer=True)
+    _build("capture.", check_choice, value=c.decode, allowed=("process", "thread"), what="decode")
+    _build("", check_choice, value=cfg.device.name, allowed=("cpu", "cuda", "auto"), what="device")
+    if cfg.device.threads is not None:
+        _build("device.", check_positive, value=cfg.device.threads, what="threads", integer=True)
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")
     ck = getattr(cfg, "check", None)  # None: a config saved before the check existed
     if ck is not None:
-        _positive(ck.calibration_frames, "check.calibration_frames", integer=True)
-        if not 0 < ck.calibration_threshold < 1:
-            raise ConfigError(f"check.calibration_threshold must be between 0 and 1, got {ck.calibration_threshold!r}")
+        _build("check.", check_positive, value=ck.calibration_frames, what="calibration_frames", integer=True)
+        _build("check.", check_range, value=ck.calibration_threshold, lo=0.0, hi=1.0, what="calibration_threshold", lo_open=True, hi_open=True)
+    return out

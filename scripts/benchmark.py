@@ -122,7 +122,7 @@ def bench_likelihood(args) -> list[dict]:
         body = load_body("full", device=device)
         for compiled in [True] + ([False] if args.eager else []):
             for union in (False, True):
-                lik = Likelihood(body, "PC", union=union, compile=compiled)
+                lik = Likelihood(body, scores="PC", union=union, compile=compiled)
                 for threads in ([1, 2] if device == "cpu" else [torch.get_num_threads()]):
                     torch.set_num_threads(threads)
                     for n in args.particles:
@@ -209,7 +209,7 @@ def bench_scaling(args) -> list[dict]:
     rows = []
     torch.set_num_threads(args.threads)
     body = load_body("full")
-    lik = Likelihood(body, "PC", compile=True, union=True)  # the tracker's defaults
+    lik = Likelihood(body, scores="PC", compile=True, union=True)  # the tracker's defaults
     base = _sequence_maps("cpu")
 
     def one(kind, value, maps, n):
@@ -283,6 +283,9 @@ def main(argv=None) -> int:
     ap.add_argument("--min-s", type=float, default=1.5, help="seconds per likelihood measurement")
     ap.add_argument("--workdir", default="/tmp/mocap_torch_benchmark")
     args = ap.parse_args(argv)
+    from mocap_torch.scores import allow_recompiles
+
+    allow_recompiles()  # many likelihoods (bodies, selections, map sizes) in this one process
     Path(args.workdir).mkdir(parents=True, exist_ok=True)
     if not SHARED.is_dir() and (args.only is None or {"likelihood", "scaling"} & set(args.only)):
         print(f"benchmark: {SHARED} not found (the likelihood and scaling sections need sequenceB_1)", file=sys.stderr)

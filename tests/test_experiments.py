@@ -17,7 +17,8 @@ from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
-from mocap_torch.config import ConfigError, Temperatures, TrackConfig, register, validate
+from mocap_torch.config import ConfigError, TrackConfig, register, validate
+from mocap_torch.scores import Temperatures
 from mocap_torch.paths import config_dir
 from mocap_torch.report import PAPER, build_report, main as report_main
 from mocap_torch.synth import cached_scene

@@ -49,8 +49,8 @@ def frame_maps(scene):
 def test_compiled_scores_equal_eager(frame_maps):
     maps, cap, _ = frame_maps
     body = load_body("paper8", height=cap.scene.subject_height)
-    eager = Likelihood(body, "PC", compile=False)
-    fast = Likelihood(body, "PC", compile=True)
+    eager = Likelihood(body, scores="PC", compile=False)
+    fast = Likelihood(body, scores="PC", compile=True)
     g = torch.Generator().manual_seed(0)
     for n in (50, 333):  # two particle counts: one dynamic graph serves both
         q = body.zero_pose(n)
@@ -65,7 +65,7 @@ def test_compiled_scores_equal_eager(frame_maps):
             torch.testing.assert_close(fast(q, maps, parts=parts), eager(q, maps, parts=parts), rtol=1e-4, atol=1e-3)
     assert not fast._compiled == {}, "the compiled likelihood fell back to eager"
     # scored in blocks (333 particles in blocks of 100): the same scores
-    blocks = Likelihood(body, "PC", compile=False, chunk=100)
+    blocks = Likelihood(body, scores="PC", compile=False, chunk=100)
     for k, v in eager.scores(q, maps).items():
         torch.testing.assert_close(blocks.scores(q, maps)[k], v)
 

@@ -28,7 +28,7 @@ def world():
 
 
 def _track(body, maps, diffusion, seed=0, scores="PCO", root_parts="whole"):
-    filt = FactoredFilter(body, Likelihood(body, scores), diffusion, 30.0, seed=seed, root_parts=root_parts)
+    filt = FactoredFilter(body, Likelihood(body, scores=scores), diffusion, 30.0, seed=seed, root_parts=root_parts)
     return filt, torch.stack([filt.step(m).pose for m in maps])
 
 
@@ -37,7 +37,7 @@ def _pelvis_cm(body, poses, truth):
 
 
 @pytest.mark.parametrize("root_parts,limit", [("own", 5.0), ("whole", 8.0)])
-@pytest.mark.parametrize("name,kw", [("adaptive", {"particles": 50}), ("static", {"survivors": 20, "points": 10})])
+@pytest.mark.parametrize("name,kw", [("adaptive", {"particles": 50}), ("static", {"particles": 200, "points": 10})])
 def test_tracks_a_short_walk(world, name, kw, root_parts, limit):
     body, cams, truth, maps = world
     _, poses = _track(body, maps, make_diffusion(name, **kw), root_parts=root_parts)
@@ -61,7 +61,7 @@ def test_same_seed_same_trajectory(world):
 
 def test_static_diffusion_grid_inside_limits():
     body = load_body("paper8")
-    sd = StaticDiffusion(survivors=20, points=10)
+    sd = StaticDiffusion(particles=200, points=10)
     q = body.clamp(body.zero_pose(200) + 0.01 * torch.randn(200, body.D, generator=torch.Generator().manual_seed(0)))
     lw = torch.randn(200, generator=torch.Generator().manual_seed(1))
     step = body.max_step(30.0)
@@ -132,7 +132,7 @@ def test_occlusion_gives_no_nan_and_tracking_resumes(world):
 
 def test_reinitialises_when_lost(world):
     body, cams, truth, maps = world
-    filt = FactoredFilter(body, Likelihood(body, "PC"), make_diffusion("adaptive", particles=50), 30.0, lost_frames=3)
+    filt = FactoredFilter(body, Likelihood(body, scores="PC"), make_diffusion("adaptive", particles=50), 30.0, lost_frames=3)
     filt.step(maps[0])
     far = truth[0].clone()
     far[0] += 1.5  # teleport the filter 1.5 m away

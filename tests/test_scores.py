@@ -5,20 +5,22 @@ import torch
 
 from _synthetic import maps_for, other_body, room_cameras
 from mocap_torch.body import load_body
-from mocap_torch.render import project_parts, sample_points, soft_outline, soft_silhouette
+from mocap_torch.capture import Obstacle
+from mocap_torch.render import hard_silhouette, project_parts
+from mocap_torch.render.occluders import obstacle_depth
 from mocap_torch.scores import (
     ChamferScore,
     FrameMaps,
     Likelihood,
     PixelScore,
     chamfer_score,
-    chamfer_score_dense,
+    dense_overlap,
     fuse,
+    lattice_overlap,
     lookup,
     orientation_score,
     parse_scores,
     pixel_score,
-    pixel_score_dense,
 )
 
 
@@ -57,7 +59,7 @@ def _perturbed(model, q):
 def test_true_pose_wins(frame, path, score):
     model, maps, q = frame
     qs = _perturbed(model, q)
-    lik = Likelihood(model, score, path=path)
+    lik = Likelihood(model, scores=score, path=path)
     s = lik.scores(qs, maps)
     for name in ("P", "C"):
         if name in s:
@@ -88,7 +90,7 @@ def test_hidden_subject_gives_flat_finite_weights(frame):
     )
     qs = _perturbed(model, q)
     for path in ("samples", "dense"):
-        lw = Likelihood(model, "PC", path=path)(qs, empty)
+        lw = Likelihood(model, scores="PC", path=path)(qs, empty)
         assert torch.isfinite(lw).all()
         w = torch.softmax(lw, 0)
         assert torch.allclose(w, torch.full_like(w, 1 / len(w)), atol=1e-5)
@@ -97,7 +99,7 @@ def test_hidden_subject_gives_flat_finite_weights(frame):
 def test_camera_without_information_keeps_ranking(frame):
     model, maps, q = frame
     qs = _perturbed(model, q)
-    lik = Likelihood(model, "PC")
+    lik = Likelihood(model, scores="PC")
     order = torch.argsort(lik(qs, maps))
     sil = maps.silhouette.clone()
     dist = maps.distance.clone()
@@ -135,10 +137,15 @@ def test_parse_scores():
 
 def test_modules_equal_functions(frame):
     model, maps, q = frame
-    k = model(q)
-    sp = sample_points(project_parts(k.axes, k.radii, maps.cameras))
-    assert torch.equal(PixelScore(0.1)(sp, maps.silhouette, maps.silhouette_area), pixel_score(sp, maps.silhouette, maps.silhouette_area))
-    assert torch.equal(ChamferScore(1.0)(sp, maps.distance, 30.0), chamfer_score(sp, maps.distance, 30.0))
+    lik = Likelihood(model, scores="PC")
+    caps, valid = lik._project(q, maps.cameras)
+    o = lattice_overlap(caps, valid, lik.part_weight(None), maps.silhouette, maps.distance, 30.0, 6, 3, 6)
+    assert torch.equal(PixelScore(0.1)(o.inter, o.area, maps.silhouette_area[:, None]), pixel_score(o.inter, o.area, maps.silhouette_area[:, None]))
+    assert torch.equal(ChamferScore(1.0)(o.distance_sum, o.count), chamfer_score(o.distance_sum, o.count))
+    # the likelihood's scores are the modules' on the kernel's sums
+    s = lik.scores(q, maps)
+    assert torch.allclose(s["P"], pixel_score(o.inter, o.area, maps.silhouette_area[:, None]).t(), atol=1e-6)
+    assert torch.allclose(s["C"], chamfer_score(o.distance_sum, o.count).t(), atol=1e-6)
     with pytest.raises(ValueError, match="temperature"):
         PixelScore(0.0)
 
@@ -156,7 +163,7 @@ def test_lookup_modes_agree_at_pixel_centres():
 
 def test_partial_body_scores(frame):
     model, maps, q = frame
-    lik = Likelihood(model, "PC")
+    lik = Likelihood(model, scores="PC")
     torso = model.factors[0].cumulative_parts
     s_part = lik.scores(q, maps, parts=torso)
     s_all = lik.scores(q, maps)
@@ -176,9 +183,9 @@ def test_gradcheck_dense_scores():
 
     def f(q):
         k = model(q)
-        pr = project_parts(k.axes, k.radii, cams)
-        p = pixel_score_dense(soft_silhouette(pr, 30, 40, sigma=1.0), sil)
-        c = chamfer_score_dense(soft_outline(pr, 30, 40, sigma=1.0), dist)
+        o = dense_overlap(project_parts(k.axes, k.radii, cams), sil, dist, sigma=1.0)
+        p = pixel_score(o.inter, o.area, sil.sum((1, 2, 3)))
+        c = chamfer_score(o.distance_sum, o.count)
         return torch.cat([p.reshape(-1), c.reshape(-1)])
 
     q = q0.clone().requires_grad_(True)
@@ -189,7 +196,7 @@ def test_gradcheck_dense_scores():
 
 def test_bilinear_samples_have_gradients(frame):
     model, maps, q = frame
-    lik = Likelihood(model, "PC", lookup="bilinear")
+    lik = Likelihood(model, scores="PC", lookup="bilinear")
     q = q.clone().requires_grad_(True)
     s = lik.scores(q, maps)
     (s["P"].sum() + s["C"].sum()).backward()
@@ -203,30 +210,24 @@ def test_union_gives_folding_no_gain(frame):
     folded[0, model.dof_names.index("lknee")] = 2.5
     straight = q.clone()
     for union in (False, True):
-        s = Likelihood(model, "P", union=union).scores(torch.cat([straight, folded]), maps)["P"].sum(1)
+        s = Likelihood(model, scores="P", union=union).scores(torch.cat([straight, folded]), maps)["P"].sum(1)
         if union:
             assert s[0] > s[1]
     # the union's model area is the hard silhouette's, the summed one larger
-    from mocap_torch.render import hard_silhouette
-    from mocap_torch.scores.functional import lattice_scores
-
     k = model(folded)
     pr = project_parts(k.axes, k.radii, maps.cameras)
     hard = hard_silhouette(pr, 240, 320).float().sum((-2, -1))[0]
-    lik = Likelihood(model, "P", union=True)
+    lik = Likelihood(model, scores="P", union=True)
     caps, valid = lik._project(folded, maps.cameras)
-    full = torch.ones(4, 1, 240, 320)  # everything silhouette: P = I / (A_sil - I + 1)
+    full = torch.ones(4, 1, 240, 320)  # everything silhouette: I = A
     for union, close in ((True, True), (False, False)):
-        p, _ = lattice_scores(caps, valid, lik.part_weight(None), full, torch.full((4,), 240 * 320.0), maps.distance, 30.0, 6, 3, 6, True, False, union)
-        A = p[0] * (240 * 320 + 1) / (1 + p[0])  # I solved from P with I = A
-        ratio = (A / hard).mean()
+        o = lattice_overlap(caps, valid, lik.part_weight(None), full, maps.distance, 30.0, 6, 3, 6, True, False, union)
+        assert torch.allclose(o.inter, o.area)
+        ratio = (o.area[:, 0] / hard).mean()
         assert (abs(ratio - 1) < 0.1) == close, (union, ratio)
 
 
 def test_known_obstacles_hide_model_points(frame):
-    from mocap_torch.capture import Obstacle
-    from mocap_torch.render.occluders import obstacle_depth
-
     model, maps, q = frame
     cams = maps.cameras
     # a wall-like box between camera 0 and the subject
@@ -246,7 +247,7 @@ def test_known_obstacles_hide_model_points(frame):
     sil[0] = sil[0] * torch.isinf(depth[0])
     hidden = FrameMaps(cams, sil, maps.distance, sil.sum((1, 2, 3)), maps.max_distance)
     known = FrameMaps(cams, sil, maps.distance, sil.sum((1, 2, 3)), maps.max_distance, occluder_depth=depth)
-    lik = Likelihood(model, "P")
+    lik = Likelihood(model, scores="P")
     p_hidden = lik.scores(q, hidden)["P"][0, 0]
     p_known = lik.scores(q, known)["P"][0, 0]
     p_full = lik.scores(q, maps)["P"][0, 0]

@@ -19,6 +19,7 @@ from mocap_torch.capture.folder import _VideoSource
 from mocap_torch.config import register
 from mocap_torch.paths import config_dir
 from mocap_torch.synth import cached_scene
+from mocap_torch.config import validate
 from mocap_torch.track import _background, run
 
 FRAMES = 90  # the scene recorded: 3 s, so that a median over it sees the room behind the subject
@@ -107,7 +108,7 @@ def test_streaming_never_holds_the_video(video_scene, monkeypatch, tmp_path):
     reads.clear()
     samples = 7
     cfg = _cfg(f"capture.path={video_scene}", f"observe.background_samples={samples}")
-    bg = _background(cfg, cap, None, tmp_path)
+    bg = _background(validate(cfg), cap, None, tmp_path)
     assert len(reads) == samples * len(cap.camera_names)
     assert bg.shape == (4, 3, 240, 320)  # estimated at the processing resolution (observe.scale=0.5)
     assert sorted(p.name for p in (tmp_path / "background").iterdir()) == [f"{n}.png" for n in cap.camera_names]

@@ -1,5 +1,5 @@
 # Adaptive diffusion (condensation resampling + noise); the paper used 50 particles.
-name: adaptive
-particles: 50
-noise: 0.5
-scheme: systematic
+# Builds mocap_torch.filter.AdaptiveDiffusion: its keys (particles, noise, scheme) and defaults are that class's.
+defaults:
+  - /schema/diffusion/adaptive@_here_
+  - _self_

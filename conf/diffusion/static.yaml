@@ -1,5 +1,5 @@
 # Static diffusion (deterministic interval exploration): particles = N survivors x K points; the paper used 200.
-name: static
-particles: 200
-points: 10
-span: 1.0
+# Builds mocap_torch.filter.StaticDiffusion: its keys (particles, points, span) and defaults are that class's.
+defaults:
+  - /schema/diffusion/static@_here_
+  - _self_

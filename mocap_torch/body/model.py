@@ -93,19 +93,6 @@ def _mm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return A @ B
 
 
-def _axis_angle(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rotations about fixed unit ``axis (3,)`` by ``angle (P,)`` -> ``(P, 3, 3)``."""
-    c, s = torch.cos(angle), torch.sin(angle)
-    x, y, z = axis.tolist()
-    C = 1.0 - c
-    rows = [
-        c + x * x * C, x * y * C - z * s, x * z * C + y * s,
-        y * x * C + z * s, c + y * y * C, y * z * C - x * s,
-        z * x * C - y * s, z * y * C + x * s, c + z * z * C,
-    ]  # fmt: skip
-    return torch.stack(rows, -1).reshape(*angle.shape, 3, 3)
-
-
 class BodyModel:
     """A body model: kinematic chain, parts, markers, limits, speeds and factor tree.
 
@@ -135,7 +122,9 @@ class BodyModel:
         root = ET.fromstring(text)
         capsules = [e.attrib for e in root.findall("mocap_capsule")]
         markers = [e.attrib for e in root.findall("mocap_marker")]
-        std = re.sub(r"\s*<mocap_(capsule|marker)[^>]*/>", "", text)
+        facts = root.find("mocap_body")
+        self._standing_ref = float(facts.attrib["standing_height"]) if facts is not None and "standing_height" in facts.attrib else None
+        std = re.sub(r"\s*<mocap_\w+[^>]*/>", "", text)
         self.chain = pk.build_chain_from_urdf(std.encode())
 
         # ---- flatten the tree: frames in depth-first order, parents first
@@ -246,6 +235,11 @@ class BodyModel:
         self.part_link = self.part_link.to(self.device)
         self.marker_link = self.marker_link.to(self.device)
         self._flatten()
+        if self._standing_ref is not None:
+            self._standing = self._standing_ref * s
+        else:
+            kin = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device))
+            self._standing = -float((kin.axes[0, :, :, 2] - kin.radii).min())
 
     def _flatten(self) -> None:
         """Index tensors for the level-by-level forward kinematics."""
@@ -320,10 +314,34 @@ class BodyModel:
 
     @property
     def standing_height(self) -> float:
-        """Pelvis height above the floor when standing straight (m)."""
-        from .urdf_gen import ANKLE_HEIGHT, SHIN, THIGH
+        """Pelvis height above the floor when standing straight (m), scaled with the body.
 
-        return (THIGH + SHIN + ANKLE_HEIGHT) * self.scale
+        The URDF's ``<mocap_body standing_height=.../>`` when it states one (at
+        the reference height), else the height that puts the lowest point of
+        the parts (a capsule's end minus its radius) on the floor in the zero pose.
+        """
+        return self._standing
+
+    def stances(self) -> torch.Tensor:
+        """A few leg configurations ``(S, D)`` to add to the zero pose when searching for the subject.
+
+        Standing, then the left or the right leg forward (hips flexed by +-0.35
+        rad, the rear knee bent 0.3 rad), for the models whose degrees of
+        freedom follow :mod:`~mocap_torch.body.urdf_gen`'s names
+        (``lhip_flex``, ``rhip_flex``, ``lknee``, ``rknee``); standing only otherwise.
+        """
+        names = self.dof_names
+        out = [torch.zeros(self.D)]
+        for sign in (1.0, -1.0):
+            d = torch.zeros(self.D)
+            if "lhip_flex" in names and "rhip_flex" in names:
+                d[names.index("lhip_flex")] = 0.35 * sign
+                d[names.index("rhip_flex")] = -0.35 * sign
+            if "lknee" in names and "rknee" in names:
+                d[names.index("lknee" if sign < 0 else "rknee")] = 0.3
+            out.append(d)
+        out = torch.unique_consecutive(torch.stack(out), dim=0)
+        return out.to(dtype=self.dtype, device=self.device)
 
     def clamp(self, q: torch.Tensor) -> torch.Tensor:
         """Poses ``(..., D)`` clamped into the joint limits."""

@@ -13,7 +13,10 @@ pytorch-kinematics:
 
 - ``<mocap_capsule name link start end radius_start radius_end/>``: a body
   part, a tapered capsule between two points of a link frame;
-- ``<mocap_marker name link xyz/>``: a named joint of the spec's table.
+- ``<mocap_marker name link xyz/>``: a named joint of the spec's table;
+- ``<mocap_body standing_height/>``: facts about the whole body, here the
+  pelvis height above the floor when standing straight (without it, the
+  model derives one from its parts).
 """
 
 from __future__ import annotations
@@ -98,6 +101,9 @@ class _Builder:
             f'  <mocap_capsule name="{name}" link="{link}" start="{_v(*start)}" end="{_v(*end)}" '
             f'radius_start="{_f(r0)}" radius_end="{_f(r1)}"/>'
         )
+
+    def body_facts(self, standing_height: float) -> None:
+        self.extras.append(f'  <mocap_body standing_height="{_f(standing_height)}"/>')
 
     def marker(self, name, link, xyz) -> None:
         self.extras.append(f'  <mocap_marker name="{name}" link="{link}" xyz="{_v(*xyz)}"/>')
@@ -202,6 +208,7 @@ def _arm(b: _Builder, side: str) -> None:
 def paper8() -> str:
     """The paper's 8 degrees of freedom: torso x, y, z, heading; hip and knee flexion of both legs."""
     b = _Builder("paper8")
+    b.body_facts(THIGH + SHIN + ANKLE_HEIGHT)
     _root(b, rotations=False)
     _torso_parts(b, "pelvis", (0, 0, TORSO))
     for side in "LR":
@@ -212,6 +219,7 @@ def paper8() -> str:
 def full() -> str:
     """The whole body: 26 degrees of freedom, 13 parts."""
     b = _Builder("full")
+    b.body_facts(THIGH + SHIN + ANKLE_HEIGHT)
     _root(b, rotations=True)
     b.chain(
         "pelvis",

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .resampling import resample
+from .._checks import check_choice, check_positive
+from .resampling import RESAMPLERS, resample
 
 __all__ = ["AdaptiveDiffusion", "StaticDiffusion", "DIFFUSIONS", "make_diffusion", "lattice"]
 
@@ -57,14 +58,15 @@ def lattice(k: int, d: int, dtype=torch.float32, device=None) -> torch.Tensor:
     return (-1.0 + (2.0 * pts + 1.0) / k).to(dtype=dtype, device=device)
 
 
-@dataclass
+@dataclass(frozen=True)
 class AdaptiveDiffusion:
     """Condensation resampling then Gaussian noise scaled from the dynamic constraints.
 
     Args:
         particles: number of particles kept (the paper: 50).
         noise: noise standard deviation as a fraction of the per-frame max step.
-        scheme: resampling scheme (``systematic``, ``multinomial``, ``stratified``).
+        scheme: resampling scheme (one of :data:`~mocap_torch.filter.resampling.RESAMPLERS`).
+        name: ``"adaptive"`` (the config's name for this strategy).
     """
 
     particles: int = 50
@@ -73,10 +75,11 @@ class AdaptiveDiffusion:
     name: str = "adaptive"
 
     def __post_init__(self) -> None:
-        if self.particles < 1:
-            raise ValueError(f"adaptive diffusion needs at least 1 particle, got {self.particles}")
-        if not self.noise >= 0:
-            raise ValueError(f"noise must be >= 0, got {self.noise}")
+        check_choice(self.name, ("adaptive",), "name")
+        check_positive(self.particles, "particles", integer=True)
+        if not (isinstance(self.noise, (int, float)) and self.noise >= 0 and math.isfinite(self.noise)):
+            raise ValueError(f"noise must be >= 0, got {self.noise!r}")
+        check_choice(self.scheme, tuple(RESAMPLERS), "scheme")
 
     @property
     def count(self) -> int:
@@ -94,43 +97,54 @@ class AdaptiveDiffusion:
         return q
 
 
-@dataclass
+@dataclass(frozen=True)
 class StaticDiffusion:
     """Deterministic interval exploration: the N best particles, K regular children each.
 
     Args:
-        survivors: N, the particles kept after weighting.
-        points: K, the points per surviving particle (N x K = the particle count; the paper: 200).
+        particles: N x K, the particle count (the paper: 200); a multiple of ``points``.
+        points: K, the points per surviving particle.
         span: the half-width of the explored interval as a fraction of the max step.
+        name: ``"static"`` (the config's name for this strategy).
     """
 
-    survivors: int = 20
+    particles: int = 200
     points: int = 10
     span: float = 1.0
     name: str = "static"
 
     def __post_init__(self) -> None:
-        if self.survivors < 1 or self.points < 1:
-            raise ValueError(f"static diffusion needs survivors >= 1 and points >= 1, got {self.survivors}, {self.points}")
+        check_choice(self.name, ("static",), "name")
+        check_positive(self.particles, "particles", integer=True)
+        check_positive(self.points, "points", integer=True)
+        check_positive(self.span, "span")
+        if self.particles % self.points:
+            raise ValueError(f"particles must be a multiple of points ({self.points}) for static diffusion, got {self.particles}")
+
+    @property
+    def survivors(self) -> int:
+        """N, the particles kept after weighting."""
+        return self.particles // self.points
 
     @property
     def count(self) -> int:
-        return self.survivors * self.points
+        return self.particles
 
     def stages(self, dofs) -> list[tuple[int, ...]]:
         return [(d,) for d in dofs]
 
     def __call__(self, q, log_w, dofs, step, generator=None) -> torch.Tensor:
-        n = min(self.survivors, q.shape[0])
+        N = self.survivors
+        n = min(N, q.shape[0])
         lw = torch.where(torch.isnan(log_w), torch.full_like(log_w, -torch.inf), log_w)
         best = torch.topk(lw, n).indices
         # fill up to N by repeating the best when fewer distinct particles exist
-        if n < self.survivors:
-            best = best[torch.arange(self.survivors, device=q.device) % n]
+        if n < N:
+            best = best[torch.arange(N, device=q.device) % n]
         d = torch.as_tensor(dofs, dtype=torch.long, device=q.device)
         offsets = lattice(self.points, d.numel(), q.dtype, q.device) * (self.span * step[d])  # (K, d)
         out = q[best].repeat_interleave(self.points, 0)
-        out[:, d] = out[:, d] + offsets.repeat(self.survivors, 1)
+        out[:, d] = out[:, d] + offsets.repeat(N, 1)
         return out
 
 

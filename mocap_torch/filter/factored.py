@@ -9,23 +9,88 @@ frame's estimate comes from the final particles: their weighted mean or the
 best one.
 
 The model side (body, likelihood) is kept apart from this algorithm: the
-filter only calls ``likelihood(q, maps, parts=..., displacement=...,
-use_orientation=...)`` and the body's ``factors``, ``clamp`` and
-``max_step``.
+filter calls ``likelihood(q, maps, parts=..., displacement=...,
+use_orientation=...)`` for the weights and ``likelihood.pixel`` for the fit
+and the search, and the body's ``factors``, ``clamp``, ``max_step``,
+``stances`` and ``standing_height``; the floor area comes from the cameras.
+Its settings are a frozen :class:`FilterSettings`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 from dataclasses import dataclass, field
 
 import torch
 
+from .._checks import check_choice, check_positive
 from ..body import BodyModel
+from ..cameras import floor_bounds
 from ..scores import FrameMaps, Likelihood
 from .resampling import Weights
 
-__all__ = ["FactoredFilter", "FrameResult", "initialise_pose", "floor_bounds"]
+__all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS"]
+
+ESTIMATES = ("mean", "best")
+PREDICTIONS = ("none", "velocity")
+ROOT_PARTS = ("whole", "own")
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """The factored filter's settings (what :class:`FactoredFilter` does besides diffusing).
+
+    Attributes:
+        estimate: ``"mean"`` (weighted mean, circular for the heading) or ``"best"``.
+        orientation_lag: m, frames between the outputs whose displacement feeds O.
+        predict: ``"none"`` (random walk, as the paper) or ``"velocity"``
+            (before diffusion every particle moves on by the estimate's last
+            change times ``predict_gain``, capped at the max step).
+        predict_gain: see ``predict``.
+        turn_speed: with O selected, a subject moving faster than this (m/s)
+            while facing more than 120 degrees away from the direction of travel
+            is turned around (front/back confusion).
+        lost_fit: below this fit for ``lost_frames`` frames, with at least two
+            cameras seeing the subject, the subject is searched for anew.
+        lost_frames: see ``lost_fit``.
+        min_silhouette: a camera sees the subject when its silhouette has more
+            pixels than this.
+        init_grid: the floor grid step of the search for the subject (m).
+        init_passes: how many times the factor tree is walked on the frame of a
+            (re)initialisation, to fit the limbs from the stance the search found.
+        root_parts: what weights the torso factor: ``"own"`` (the torso's own
+            parts, strictly factored) or ``"whole"`` (the whole body, the limbs
+            at the angles they had: they pin the torso's height and heading).
+            The wide passes after a (re)initialisation always use the whole
+            body: the torso alone cannot tell its height.
+    """
+
+    estimate: str = "mean"
+    orientation_lag: int = 5
+    predict: str = "none"
+    predict_gain: float = 0.8
+    turn_speed: float = 0.3
+    lost_fit: float = 0.2
+    lost_frames: int = 10
+    min_silhouette: float = 50.0
+    init_grid: float = 0.1
+    init_passes: int = 5
+    root_parts: str = "whole"
+
+    def __post_init__(self) -> None:
+        check_choice(self.estimate, ESTIMATES, "estimate")
+        check_choice(self.predict, PREDICTIONS, "predict")
+        check_choice(self.root_parts, ROOT_PARTS, "root_parts")
+        for k in ("orientation_lag", "lost_frames", "init_passes"):
+            check_positive(getattr(self, k), k, integer=True)
+        for k in ("turn_speed", "init_grid"):
+            check_positive(getattr(self, k), k)
+        for k in ("predict_gain", "lost_fit", "min_silhouette"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ValueError(f"{k} must be >= 0, got {v!r}")
 
 
 @dataclass
@@ -56,19 +121,6 @@ def _circular_mean(angles: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return torch.atan2((w * torch.sin(angles)).sum(), (w * torch.cos(angles)).sum())
 
 
-def floor_bounds(cameras, margin: float = 0.3) -> tuple[float, float, float, float]:
-    """The floor area to search for the subject: the box of the cameras' ground positions, shrunk by ``margin``.
-
-    Falls back to 3 m around the cameras' centroid when the box is degenerate.
-    """
-    c = cameras.centres[:, :2].double()
-    lo, hi = c.min(0).values + margin, c.max(0).values - margin
-    if bool(((hi - lo) < 0.5).any()):
-        mid = c.mean(0)
-        lo, hi = mid - 3.0, mid + 3.0
-    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
-
-
 @torch.no_grad()
 def initialise_pose(
     body: BodyModel,
@@ -91,10 +143,8 @@ def initialise_pose(
     x0, x1, y0, y1 = bounds
 
     def p_score(q):
-        out = []
-        for i in range(0, q.shape[0], chunk):
-            out.append(_raw_pixel(likelihood, q[i : i + chunk], maps).sum(1))
-        return torch.cat(out)
+        # P of the whole body, without union or occluders (the search's own choice), summed over cameras
+        return torch.cat([likelihood.pixel(c, maps, union=False, occluders=False).sum(1) for c in q.split(chunk)])
 
     def grid(xa, xb, ya, yb, step):
         xs = torch.arange(xa, xb + 1e-9, step, dtype=dt, device=dev)
@@ -117,7 +167,7 @@ def initialise_pose(
     bx, by = float(X[best]), float(Y[best])
 
     # heading x stance x height
-    stances = _stances(body)
+    stances = body.stances()
     hs = torch.arange(headings, dtype=dt, device=dev) * (2 * math.pi / headings) - math.pi
     heights = torch.tensor([0.92, 0.96, 1.0], dtype=dt, device=dev) * body.standing_height
     n = hs.numel() * stances.shape[0] * heights.numel()
@@ -137,40 +187,7 @@ def initialise_pose(
         total = total + z.sum(1)
     best = int(total.argmax())
     pose = q[best]
-    fit = float(_fit(likelihood, pose[None], maps))
-    return pose, fit
-
-
-def _stances(body: BodyModel) -> torch.Tensor:
-    """A few leg configurations ``(S, D)`` added to the zero pose: standing, left or right leg forward."""
-    names = body.dof_names
-    out = [torch.zeros(body.D)]
-    for sign in (1.0, -1.0):
-        d = torch.zeros(body.D)
-        if "lhip_flex" in names:
-            d[names.index("lhip_flex")] = 0.35 * sign
-            d[names.index("rhip_flex")] = -0.35 * sign
-        if "lknee" in names and "rknee" in names:
-            d[names.index("lknee" if sign < 0 else "rknee")] = 0.3
-        out.append(d)
-    return torch.stack(out).to(dtype=body.dtype, device=body.device)
-
-
-def _raw_pixel(likelihood: Likelihood, q: torch.Tensor, maps: FrameMaps, iou: bool = False) -> torch.Tensor:
-    """The P score ``(P, V)`` of whole-body poses, whatever the selected scores (or, with ``iou``, I / (I + N))."""
-    from ..render.raster import project_parts, sample_points
-    from ..scores.functional import lookup
-
-    kin = likelihood.body(q)
-    proj = project_parts(kin.axes, kin.radii, maps.cameras)
-    sp = sample_points(proj, likelihood.n_along, likelihood.n_across, likelihood.n_outline)
-    sil = lookup(maps.silhouette, sp.inner, 0.0)
-    I = (sil * sp.area).sum((2, 3))
-    N = (sp.area.sum((2, 3)) + maps.silhouette_area - 2.0 * I).clamp_min(0.0)
-    p = I / (I + N + 1.0) if iou else I / (N + 1.0)
-    if maps.camera_weight is not None:
-        p = p * maps.camera_weight
-    return p
+    return pose, _fit(likelihood, pose, maps)
 
 
 def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
@@ -180,9 +197,9 @@ def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
     return ok
 
 
-def _fit(likelihood: Likelihood, q: torch.Tensor, maps: FrameMaps, min_area: float = 20.0) -> float:
-    """Intersection over union of the model and the silhouettes, averaged over the cameras that see the subject."""
-    p = _raw_pixel(likelihood, q, maps, iou=True)[0]
+def _fit(likelihood: Likelihood, pose: torch.Tensor, maps: FrameMaps, min_area: float = 20.0) -> float:
+    """Intersection over union of the pose ``(D,)`` and the silhouettes, averaged over the cameras that see the subject."""
+    p = likelihood.pixel(pose[None], maps, iou=True, union=False, occluders=False)[0]
     ok = _seen(maps, min_area)
     return float(p[ok].mean()) if bool(ok.any()) else 0.0
 
@@ -196,65 +213,18 @@ class FactoredFilter:
         diffusion: an :class:`~mocap_torch.filter.diffusion.AdaptiveDiffusion` or
             :class:`~mocap_torch.filter.diffusion.StaticDiffusion`.
         fps: the capture's frame rate (max steps are speeds / fps).
-        estimate: ``"mean"`` (weighted mean, circular for the heading) or ``"best"``.
-        orientation_lag: m, frames between the outputs whose displacement feeds O.
-        predict: ``"none"`` (random walk, as the paper) or ``"velocity"``
-            (before diffusion every particle moves on by the estimate's last
-            change times ``predict_gain``, capped at the max step).
-        turn_speed: with O selected, a subject moving faster than this (m/s)
-            while facing more than 120 degrees away from the direction of travel
-            is turned around (front/back confusion).
-        lost_fit: below this fit for ``lost_frames`` frames, with at least two
-            cameras seeing the subject, the subject is searched for anew.
-        root_parts: what weights the torso factor: ``"own"`` (the torso's own
-            parts, strictly factored) or ``"whole"`` (the whole body, the limbs
-            at the angles they had: they pin the torso's height and heading).
-            The wide passes after a (re)initialisation always use the whole
-            body: the torso alone cannot tell its height.
-        init_passes: how many times the factor tree is walked on the frame of a
-            (re)initialisation, to fit the limbs from the stance the search found.
+        settings: a :class:`FilterSettings` (defaults when None); keyword
+            ``overrides`` replace its fields, e.g. ``FactoredFilter(..., lost_frames=3)``.
         seed: seed of the filter's own random generator.
     """
 
-    def __init__(
-        self,
-        body: BodyModel,
-        likelihood: Likelihood,
-        diffusion,
-        fps: float,
-        estimate: str = "mean",
-        orientation_lag: int = 5,
-        predict: str = "none",
-        predict_gain: float = 0.8,
-        turn_speed: float = 0.3,
-        lost_fit: float = 0.2,
-        lost_frames: int = 10,
-        min_silhouette: float = 50.0,
-        init_grid: float = 0.1,
-        init_passes: int = 5,
-        root_parts: str = "whole",
-        seed: int = 0,
-    ):
-        if estimate not in ("mean", "best"):
-            raise ValueError(f"estimate must be one of ['mean', 'best'], got {estimate!r}")
-        if predict not in ("none", "velocity"):
-            raise ValueError(f"predict must be one of ['none', 'velocity'], got {predict!r}")
+    def __init__(self, body: BodyModel, likelihood: Likelihood, diffusion, fps: float, settings: FilterSettings | None = None, *, seed: int = 0, **overrides):
         if not fps > 0:
             raise ValueError(f"fps must be > 0, got {fps}")
-        if orientation_lag < 1:
-            raise ValueError(f"orientation_lag must be >= 1, got {orientation_lag}")
+        settings = settings if settings is not None else FilterSettings()
+        self.settings = dataclasses.replace(settings, **overrides) if overrides else settings
         self.body, self.likelihood, self.diffusion = body, likelihood, diffusion
-        self.fps, self.estimate, self.lag, self.predict = float(fps), estimate, int(orientation_lag), predict
-        self.turn_speed = float(turn_speed)
-        self.predict_gain = float(predict_gain)
-        self.lost_fit, self.lost_frames, self.min_silhouette = lost_fit, lost_frames, min_silhouette
-        self.init_grid = init_grid
-        if root_parts not in ("whole", "own"):
-            raise ValueError(f"root_parts must be one of ['whole', 'own'], got {root_parts!r}")
-        self.root_parts = root_parts
-        if init_passes < 1:
-            raise ValueError(f"init_passes must be >= 1, got {init_passes}")
-        self.init_passes = int(init_passes)
+        self.fps = float(fps)
         self.generator = torch.Generator(device=body.device)
         self.generator.manual_seed(int(seed))
         self.step_size = body.max_step(self.fps)
@@ -272,24 +242,24 @@ class FactoredFilter:
 
     def displacement(self) -> torch.Tensor | None:
         """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None."""
-        if len(self.history) <= self.lag:
+        lag = self.settings.orientation_lag
+        if len(self.history) <= lag:
             return None
         tx, ty, tz = self.body.position_dofs
-        a, b = self.history[-1], self.history[-1 - self.lag]
+        a, b = self.history[-1], self.history[-1 - lag]
         return torch.stack([a[tx] - b[tx], a[ty] - b[ty]])
 
     # ------------------------------------------------------------ one frame
     @torch.no_grad()
     def step(self, maps: FrameMaps) -> FrameResult:
         """Track one frame; returns its estimate."""
-        import time
-
+        cfg = self.settings
         timings: dict[str, float] = {}
-        seen = int(_seen(maps, self.min_silhouette).sum())
+        seen = int(_seen(maps, cfg.min_silhouette).sum())
         reinit = False
-        if self.particles is None or (self._low_fit >= self.lost_frames and seen >= 2):
+        if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
-            pose, _ = initialise_pose(self.body, self.likelihood, maps, floor_bounds(maps.cameras), self.init_grid)
+            pose, _ = initialise_pose(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid)
             self.reset(pose)
             self.history.clear()
             self._low_fit = 0
@@ -297,10 +267,10 @@ class FactoredFilter:
             timings["init"] = time.perf_counter() - t0
 
         q, lw = self.particles, self.log_w
-        if self.predict == "velocity" and len(self.history) >= 2:
+        if cfg.predict == "velocity" and len(self.history) >= 2:
             # every degree of freedom moves on by the estimate's last change
             # (damped): limbs keep swinging through the moment they cross
-            v = (self.history[-1] - self.history[-2]) * self.predict_gain
+            v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
             v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
             q = self.body.clamp(q + v)
         disp = self.displacement()
@@ -308,8 +278,8 @@ class FactoredFilter:
         if disp is not None and "O" in self.likelihood.selected and self.history:
             # the pseudo-observation's premise: people walk forwards. Facing away
             # from a clear displacement means a front/back confusion: turn around.
-            speed = float(disp.norm()) * self.fps / self.lag
-            if speed > self.turn_speed:
+            speed = float(disp.norm()) * self.fps / cfg.orientation_lag
+            if speed > cfg.turn_speed:
                 h = self.history[-1][self.body.heading_dof]
                 travel = torch.atan2(disp[1], disp[0])
                 off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
@@ -320,7 +290,7 @@ class FactoredFilter:
         # after a (re)initialisation the first frame is walked several times: the
         # search found the torso and a stance, these passes fit the limbs,
         # with wide steps first, narrowing to the usual one-frame step
-        passes = self.init_passes if reinit else 1
+        passes = cfg.init_passes if reinit else 1
         for k in range(passes):
             step = self.step_size * float(passes - k)
             for i, factor in enumerate(self.body.factors):
@@ -328,7 +298,7 @@ class FactoredFilter:
                     t0 = time.perf_counter()
                     q = self.body.clamp(self.diffusion(q, lw, dofs, step, self.generator))
                     t1 = time.perf_counter()
-                    whole = self.root_parts == "whole" or (reinit and k < passes - 1)
+                    whole = cfg.root_parts == "whole" or (reinit and k < passes - 1)
                     parts = None if (i == 0 and whole) else factor.cumulative_parts
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
@@ -337,7 +307,7 @@ class FactoredFilter:
         self.particles, self.log_w = q, lw
         w = Weights(lw)
         wn = w.normalised
-        if self.estimate == "best":
+        if cfg.estimate == "best":
             pose = q[int(lw.argmax())].clone()
         else:
             pose = (wn[:, None] * q).sum(0)
@@ -346,10 +316,10 @@ class FactoredFilter:
             # keep the heading continuous with the particles (no wrap jump)
             pose[h] = pose[h] + 2 * math.pi * torch.round((q[int(lw.argmax()), h] - pose[h]) / (2 * math.pi))
         pose = self.body.clamp(pose)
-        fit = _fit(self.likelihood, pose[None], maps)
-        self._low_fit = self._low_fit + 1 if (fit < self.lost_fit and seen >= 2) else 0
+        fit = _fit(self.likelihood, pose, maps)
+        self._low_fit = self._low_fit + 1 if (fit < cfg.lost_fit and seen >= 2) else 0
         self.history.append(pose)
-        if len(self.history) > self.lag + 2:
+        if len(self.history) > cfg.orientation_lag + 2:
             self.history.pop(0)
         timings.update(diffusion=t_diff, likelihood=t_lik)
         return FrameResult(

@@ -3,7 +3,8 @@
 Pure functions plus thin modules (kornia style), batched over cameras ``V``
 (shape letters and pixel conventions: :mod:`mocap_torch.cameras`):
 
-- :func:`subtract_background` / :class:`BackgroundSubtraction`, :func:`estimate_background`;
+- :func:`subtract_background` / :class:`BackgroundSubtraction`, :func:`estimate_background`,
+  :func:`estimate_capture_background` (the plates of a capture that has none);
 - :func:`clean_mask` / :class:`CleanMask` (opening then closing), :func:`dilate`,
   :func:`erode`, :func:`mask_boundary`;
 - :func:`edge_map` / :class:`EdgeMap` (``"sobel" | "canny"``; ``edges="image" |
@@ -14,10 +15,10 @@ Pure functions plus thin modules (kornia style), batched over cameras ``V``
   stage at a processing resolution (:mod:`.resize`: the convention of ``Cameras.scaled``).
 """
 
-from .background import BACKGROUND_METHODS, BackgroundSubtraction, estimate_background, subtract_background
+from .background import BACKGROUND_METHODS, BackgroundSubtraction, estimate_background, estimate_capture_background, subtract_background
 from .distance import DISTANCE_METHODS, DistanceMap, distance_map, squared_distance_truncated
 from .edges import EDGE_METHODS, EDGE_MODES, EdgeMap, edge_map, sobel_gradient, to_grey
-from .model import ObservationModel, Observations, observe
+from .model import ObservationModel, Observations, ObserveSettings, observe
 from .morphology import CleanMask, clean_mask, closing, dilate, erode, mask_boundary, opening
 from .resize import processing_size, resize_images, resize_masks
 
@@ -32,6 +33,7 @@ __all__ = [
     "EdgeMap",
     "ObservationModel",
     "Observations",
+    "ObserveSettings",
     "clean_mask",
     "closing",
     "dilate",
@@ -39,6 +41,7 @@ __all__ = [
     "edge_map",
     "erode",
     "estimate_background",
+    "estimate_capture_background",
     "mask_boundary",
     "observe",
     "opening",

@@ -6,6 +6,8 @@ from typing import Sequence
 
 import torch
 
+from .._checks import check_choice
+
 __all__ = ["check_images", "check_masks", "check_choice", "as_float_images", "as_bool_masks"]
 
 
@@ -25,11 +27,6 @@ def check_masks(x, name: str = "masks", like: torch.Tensor | None = None, same_s
         if x.shape[0] != like.shape[0] or (same_size and x.shape[-2:] != like.shape[-2:]):
             want = f"({like.shape[0]}, 1, {like.shape[-2]}, {like.shape[-1]})" if same_size else f"({like.shape[0]}, 1, H, W)"
             raise ValueError(f"{name} must have shape {want}, got {tuple(x.shape)}")
-
-
-def check_choice(value: str, known, what: str) -> None:
-    if value not in known:
-        raise ValueError(f"unknown {what} {value!r}: known ones are {', '.join(sorted(known))}; got {value!r}")
 
 
 def as_float_images(x: torch.Tensor) -> torch.Tensor:

@@ -12,9 +12,11 @@ from typing import Iterable
 import torch
 from torch import nn
 
+from ..errors import CaptureError
 from ._checks import as_float_images, check_choice, check_images
+from .resize import resize_images
 
-__all__ = ["subtract_background", "estimate_background", "BackgroundSubtraction", "BACKGROUND_METHODS"]
+__all__ = ["subtract_background", "estimate_background", "estimate_capture_background", "BackgroundSubtraction", "BACKGROUND_METHODS"]
 
 BACKGROUND_METHODS = ("difference", "shadow")
 
@@ -164,3 +166,39 @@ def estimate_background(frames, samples: int = 25) -> torch.Tensor:
         if f.shape != shape:
             raise ValueError(f"every frame must have the shape {tuple(shape)} of the first, got {tuple(f.shape)}")
     return as_float_images(torch.stack(kept)).median(dim=0).values
+
+
+def estimate_capture_background(capture, size: tuple[int, int], samples: int = 25, device=None) -> torch.Tensor:
+    """The plate of every camera of a capture that has none, estimated from its frames: ``(V, C, h, w)``.
+
+    The estimate samples ``samples`` frames across the capture (evenly, first
+    to last), each shrunk at once to the processing size ``size = (w, h)`` and
+    kept as 8 bits, so a long high-resolution video costs a few frames' memory;
+    per camera only the frames it has (present, not blank) are used, and the
+    plate is their temporal median (:func:`estimate_background`), at the
+    processing resolution (which the observation model takes as it is).
+
+    Args:
+        capture: a :class:`~mocap_torch.capture.Capture`.
+
+    Raises:
+        CaptureError: a camera has no usable frame among those sampled.
+    """
+    n = capture.n_frames
+    k = max(1, min(int(samples), n))
+    idx = sorted(set(torch.linspace(0, n - 1, k, dtype=torch.float64).round().long().tolist()))
+    V = len(capture.camera_names)
+    kept: list[list[torch.Tensor]] = [[] for _ in range(V)]
+    for i in idx:
+        b = capture.read(i, device=device, masks=False)
+        small = (resize_images(b.images, size) * 255.0).round_().clamp_(0, 255).to(torch.uint8)
+        for v in range(V):
+            if bool(b.present[v]):
+                kept[v].append(small[v])
+        del b, small
+    plates = []
+    for v, name in enumerate(capture.camera_names):
+        if not kept[v]:
+            raise CaptureError(capture.image_path(v, 0) or capture.root, f"camera {name!r} has no usable frame among the {len(idx)} sampled for its background")
+        plates.append(estimate_background(torch.stack(kept[v])[:, None])[0])
+    return torch.stack(plates)

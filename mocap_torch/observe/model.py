@@ -16,11 +16,13 @@ the same code), at a processing resolution set by ``scale`` (or ``size``):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, fields
 
 import torch
 from torch import nn
 
+from .._checks import check_positive, check_range
 from ._checks import as_bool_masks, check_choice, check_images, check_masks
 from .background import BACKGROUND_METHODS, _foreground
 from .distance import DISTANCE_METHODS, _METHODS as _DISTANCE, _check_max_distance
@@ -28,7 +30,7 @@ from .edges import EDGE_METHODS, EDGE_MODES, _edges
 from .morphology import _clean
 from .resize import processing_size, resize_images, resize_masks
 
-__all__ = ["Observations", "observe", "ObservationModel"]
+__all__ = ["Observations", "observe", "ObservationModel", "ObserveSettings"]
 
 
 @dataclass(frozen=True)
@@ -79,36 +81,80 @@ class Observations:
         return Observations(**kw)
 
 
-def _check_params(morph_kernel, edge_method, edges, distance_method, max_distance, background_method, band):
-    if not isinstance(morph_kernel, int) or morph_kernel < 1 or morph_kernel % 2 == 0:
-        raise ValueError(f"morph_kernel must be a positive odd integer, got {morph_kernel!r}")
-    if not isinstance(band, int) or band < 0:
-        raise ValueError(f"band must be a non-negative integer, got {band!r}")
-    check_choice(edge_method, EDGE_METHODS, "edge method")
-    check_choice(edges, EDGE_MODES, "edges mode")
-    check_choice(distance_method, DISTANCE_METHODS, "distance method")
-    check_choice(background_method, BACKGROUND_METHODS, "background subtraction method")
-    return _check_max_distance(max_distance)
+BACKGROUND_SAMPLES = 25
+
+
+@dataclass(frozen=True)
+class ObserveSettings:
+    """The observation stage's settings (the hyperparameters of :func:`observe`), checked once here.
+
+    Attributes:
+        scale: processing pixels per input pixel (at most 1); ``size = (w, h)``,
+            when given, overrides it.
+        threshold, background_method, shadow_range, chroma_threshold: see
+            :func:`.background.subtract_background`.
+        morph_kernel: odd side of the clean-up's square (1: none).
+        clean_masks: clean given masks too (they are taken as they are otherwise).
+        edge_method, edge_threshold, edges, band: see :func:`.edges.edge_map`.
+        distance_method, max_distance: see :func:`.distance.distance_map`
+            (``max_distance`` in processing pixels).
+        background_samples: frames sampled across the capture when its
+            background is estimated (:func:`.background.estimate_capture_background`).
+    """
+
+    scale: float | None = 0.5
+    size: tuple[int, int] | None = None
+    threshold: float = 0.1
+    background_method: str = "difference"
+    shadow_range: tuple[float, float] = (0.5, 0.95)
+    chroma_threshold: float = 0.05
+    morph_kernel: int = 3
+    clean_masks: bool = False
+    edge_method: str = "sobel"
+    edge_threshold: float = 0.05
+    edges: str = "near_silhouette"
+    band: int = 6
+    distance_method: str = "fast"
+    max_distance: float = 30.0
+    background_samples: int = BACKGROUND_SAMPLES
+
+    def __post_init__(self) -> None:
+        if self.size is not None:
+            if len(self.size) != 2 or min(self.size) < 1:
+                raise ValueError(f"size must be (w, h) with positive entries, got {tuple(self.size)!r}")
+            object.__setattr__(self, "size", (int(self.size[0]), int(self.size[1])))
+        elif self.scale is None:
+            raise ValueError("give scale or size, got neither")
+        else:
+            check_range(self.scale, 0.0, 1.0, "scale", lo_open=True)
+        if not self.threshold >= 0:
+            raise ValueError(f"threshold must be non-negative, got {self.threshold!r}")
+        if not 0 <= self.shadow_range[0] <= self.shadow_range[1]:
+            raise ValueError(f"shadow_range must be (lo, hi) with 0 <= lo <= hi, got {tuple(self.shadow_range)!r}")
+        object.__setattr__(self, "shadow_range", (float(self.shadow_range[0]), float(self.shadow_range[1])))
+        if not isinstance(self.morph_kernel, int) or self.morph_kernel < 1 or self.morph_kernel % 2 == 0:
+            raise ValueError(f"morph_kernel must be a positive odd integer, got {self.morph_kernel!r}")
+        if not isinstance(self.band, int) or self.band < 0:
+            raise ValueError(f"band must be a non-negative integer, got {self.band!r}")
+        check_positive(self.edge_threshold, "edge_threshold")
+        check_choice(self.edge_method, EDGE_METHODS, "edge_method")
+        check_choice(self.edges, EDGE_MODES, "edges")
+        check_choice(self.distance_method, DISTANCE_METHODS, "distance_method")
+        check_choice(self.background_method, BACKGROUND_METHODS, "background_method")
+        object.__setattr__(self, "max_distance", _check_max_distance(self.max_distance))
+        check_positive(self.background_samples, "background_samples", integer=True)
+
+    def resolution(self, width: int, height: int) -> tuple[tuple[int, int], float]:
+        """The processing size ``(w, h)`` and scale for ``width x height`` input (:func:`.resize.processing_size`)."""
+        return processing_size(width, height, None if self.size is not None else self.scale, self.size)
 
 
 def observe(
     images: torch.Tensor,
     masks: torch.Tensor | None = None,
     background: torch.Tensor | None = None,
-    scale: float | None = 0.5,
-    size: tuple[int, int] | None = None,
-    threshold: float = 0.1,
-    background_method: str = "difference",
-    shadow_range: tuple[float, float] = (0.5, 0.95),
-    chroma_threshold: float = 0.05,
-    morph_kernel: int = 3,
-    clean_masks: bool = False,
-    edge_method: str = "sobel",
-    edge_threshold: float = 0.05,
-    edges: str = "near_silhouette",
-    band: int = 6,
-    distance_method: str = "fast",
-    max_distance: float = 30.0,
+    settings: ObserveSettings | None = None,
+    **overrides,
 ) -> Observations:
     """Silhouettes, edges and distance maps of one frame of ``V`` cameras.
 
@@ -120,28 +166,27 @@ def observe(
             processing resolution; cleaned only with ``clean_masks``).
         background: ``(V, C, H, W)`` plate at the input resolution, or already at
             the processing resolution; needed when ``masks`` is None.
-        scale, size: the processing resolution: ``scale`` (processing pixels per input
-            pixel), or ``size = (w, h)``, which overrides it when given.
-        threshold, background_method, shadow_range, chroma_threshold: see
-            :func:`.background.subtract_background` (computed at processing resolution).
-        morph_kernel: odd side of the clean-up's square (1: none).
-        edge_method, edge_threshold, edges, band: see :func:`.edges.edge_map`.
-        distance_method, max_distance: see :func:`.distance.distance_map`;
-            ``max_distance`` is in processing pixels.
+        settings: an :class:`ObserveSettings` (defaults when None); keyword
+            ``overrides`` replace its fields (``scale=``, ``edges=``, ...).
 
     Returns:
         :class:`Observations` on the images' device.
     """
+    settings = settings if settings is not None else ObserveSettings()
+    return _observe(images, masks, background, dataclasses.replace(settings, **overrides) if overrides else settings)
+
+
+def _observe(images: torch.Tensor, masks, background, s: ObserveSettings) -> Observations:
+    """:func:`observe` with checked settings."""
     check_images(images)
-    max_distance = _check_params(morph_kernel, edge_method, edges, distance_method, max_distance, background_method, band)
     V, C, H, W = images.shape
-    (w, h), scale = processing_size(W, H, None if size is not None else scale, size)
+    (w, h), scale = s.resolution(W, H)
     img = resize_images(images, (w, h))
     if masks is not None:
         check_masks(masks, "masks", like=images, same_size=False)
         sil = resize_masks(masks.to(images.device), (w, h))
-        if clean_masks:
-            sil = _clean(sil, morph_kernel)
+        if s.clean_masks:
+            sil = _clean(sil, s.morph_kernel)
     elif background is not None:
         check_images(background, "background")
         if background.shape[:2] != images.shape[:2] or (
@@ -151,12 +196,12 @@ def observe(
                 f"background must have shape {(V, C, H, W)} or {(V, C, h, w)}, got {tuple(background.shape)}"
             )
         bg = resize_images(background.to(images.device), (w, h))
-        fg = _foreground(img, bg, threshold, background_method, shadow_range, chroma_threshold)
-        sil = _clean(fg, morph_kernel)
+        fg = _foreground(img, bg, s.threshold, s.background_method, s.shadow_range, s.chroma_threshold)
+        sil = _clean(fg, s.morph_kernel)
     else:
         raise ValueError("observe needs masks or a background plate, got neither")
-    e = _edges(img, sil, edge_method, edges, edge_threshold, band)
-    dist = _DISTANCE[distance_method](e, max_distance)
+    e = _edges(img, sil, s.edge_method, s.edges, s.edge_threshold, s.band)
+    dist = _DISTANCE[s.distance_method](e, s.max_distance)
     silf = sil.float()
     return Observations(
         silhouette=silf,
@@ -169,15 +214,18 @@ def observe(
 
 
 class ObservationModel(nn.Module):
-    """The observation stage as a module: stores and checks the settings, ``forward`` calls :func:`observe`.
+    """The observation stage as a module: holds an :class:`ObserveSettings` and a plate, ``forward`` calls :func:`observe`.
 
-    ``size = (w, h)``, when given, overrides ``scale``. The background plate
-    (``(V, C, H, W)``, optional) is a non-persistent buffer, so ``.to(device)``
-    moves it; its resized copy is cached per processing size and device. Set a
-    new one with :meth:`set_background`. The hyperparameters are those of
-    :func:`observe`; the defaults (scale 0.5, Sobel edges near the silhouette,
-    the exact truncated "fast" distance, 30 px) cost about 5 ms per frame of
-    four 640x480 cameras on the project's 2-core CPUs (``scripts/bench_observe.py``).
+    Args:
+        settings: the settings (defaults when None); keyword ``overrides``
+            replace its fields, e.g. ``ObservationModel(scale=0.5, edges="image")``.
+        background: the plate ``(V, C, H, W)``, optional: a non-persistent
+            buffer, so ``.to(device)`` moves it; its resized copy is cached per
+            processing size and device. Set a new one with :meth:`set_background`.
+
+    The defaults (scale 0.5, Sobel edges near the silhouette, the exact
+    truncated "fast" distance, 30 px) cost about 5 ms per frame of four
+    640x480 cameras on the project's 2-core CPUs (``scripts/bench_observe.py``).
 
     Example::
 
@@ -186,52 +234,18 @@ class ObservationModel(nn.Module):
         cams = cameras.scaled(obs.scale)                 # project into obs.* directly
     """
 
-    def __init__(
-        self,
-        scale: float | None = 0.5,
-        threshold: float = 0.1,
-        morph_kernel: int = 3,
-        edge_method: str = "sobel",
-        edges: str = "near_silhouette",
-        distance_method: str = "fast",
-        max_distance: float = 30.0,
-        background: torch.Tensor | None = None,
-        *,
-        size: tuple[int, int] | None = None,
-        background_method: str = "difference",
-        shadow_range: tuple[float, float] = (0.5, 0.95),
-        chroma_threshold: float = 0.05,
-        clean_masks: bool = False,
-        edge_threshold: float = 0.05,
-        band: int = 6,
-    ) -> None:
+    def __init__(self, settings: ObserveSettings | None = None, background: torch.Tensor | None = None, **overrides) -> None:
         super().__init__()
-        if size is not None:
-            if len(size) != 2 or min(size) < 1:
-                raise ValueError(f"size must be (w, h) with positive entries, got {tuple(size)!r}")
-            scale = None  # size overrides scale
-        elif scale is None:
-            raise ValueError("give scale or size, got neither")
-        elif not scale > 0:
-            raise ValueError(f"scale must be positive, got {scale!r}")
-        if not threshold >= 0:
-            raise ValueError(f"threshold must be non-negative, got {threshold!r}")
-        if not edge_threshold > 0:
-            raise ValueError(f"edge_threshold must be positive, got {edge_threshold!r}")
-        self.max_distance = _check_params(
-            morph_kernel, edge_method, edges, distance_method, max_distance, background_method, band
-        )
-        self.scale = None if scale is None else float(scale)
-        self.size = None if size is None else (int(size[0]), int(size[1]))
-        self.threshold, self.morph_kernel = float(threshold), morph_kernel
-        self.edge_method, self.edges, self.distance_method = edge_method, edges, distance_method
-        self.background_method = background_method
-        self.shadow_range, self.chroma_threshold = (float(shadow_range[0]), float(shadow_range[1])), float(chroma_threshold)
-        self.clean_masks, self.edge_threshold, self.band = bool(clean_masks), float(edge_threshold), band
+        settings = settings if settings is not None else ObserveSettings()
+        self.settings = dataclasses.replace(settings, **overrides) if overrides else settings
         self.register_buffer("background", None, persistent=False)
         self._bg_cache: tuple | None = None
         if background is not None:
             self.set_background(background)
+
+    @property
+    def max_distance(self) -> float:
+        return self.settings.max_distance
 
     def set_background(self, background: torch.Tensor | None) -> None:
         """Replace the background plate ``(V, C, H, W)`` (None: masks only)."""
@@ -244,7 +258,7 @@ class ObservationModel(nn.Module):
         bg = self.background
         if bg is None:
             return None
-        (w, h), _ = processing_size(images.shape[-1], images.shape[-2], self.scale, self.size)
+        (w, h), _ = self.settings.resolution(images.shape[-1], images.shape[-2])
         key = (bg.data_ptr(), tuple(bg.shape), images.device, (w, h), tuple(images.shape[-2:]))
         if self._bg_cache is None or self._bg_cache[0] != key:
             if bg.shape[-2:] == images.shape[-2:]:
@@ -256,30 +270,12 @@ class ObservationModel(nn.Module):
 
     def forward(self, images: torch.Tensor, masks: torch.Tensor | None = None) -> Observations:
         """``images (V, C, H, W)``, optional ``masks (V, 1, H, W)`` -> :class:`Observations`."""
-        check_images(images)
-        return observe(
-            images,
-            masks,
-            self._resized_background(images) if masks is None else None,
-            scale=self.scale,
-            size=self.size,
-            threshold=self.threshold,
-            background_method=self.background_method,
-            shadow_range=self.shadow_range,
-            chroma_threshold=self.chroma_threshold,
-            morph_kernel=self.morph_kernel,
-            clean_masks=self.clean_masks,
-            edge_method=self.edge_method,
-            edge_threshold=self.edge_threshold,
-            edges=self.edges,
-            band=self.band,
-            distance_method=self.distance_method,
-            max_distance=self.max_distance,
-        )
+        return _observe(images, masks, self._resized_background(images) if masks is None else None, self.settings)
 
     def extra_repr(self) -> str:
-        res = f"scale={self.scale}" if self.scale is not None else f"size={self.size}"
+        s = self.settings
+        res = f"scale={s.scale}" if s.size is None else f"size={s.size}"
         return (
-            f"{res}, threshold={self.threshold}, morph_kernel={self.morph_kernel}, edge_method={self.edge_method!r}, "
-            f"edges={self.edges!r}, distance_method={self.distance_method!r}, max_distance={self.max_distance}"
+            f"{res}, threshold={s.threshold}, morph_kernel={s.morph_kernel}, edge_method={s.edge_method!r}, "
+            f"edges={s.edges!r}, distance_method={s.distance_method!r}, max_distance={s.max_distance}"
         )

@@ -1,20 +1,12 @@
-"""The paper's scores P (pixels), C (chamfer), O (orientation) and their softmax fusion."""
+"""The paper's scores P (pixels), C (chamfer), O (orientation), their one kernel and their softmax fusion."""
 
-from .functional import (
-    gather_nearest,
-    lattice_scores,
-    sample_scores,
-    chamfer_score,
-    chamfer_score_dense,
-    fuse,
-    lookup,
-    orientation_score,
-    pixel_score,
-    pixel_score_dense,
-)
-from .modules import SCORE_NAMES, ChamferScore, FrameMaps, Likelihood, OrientationScore, PixelScore, parse_scores
+from .functional import chamfer_score, fuse, gather_nearest, lookup, orientation_score, pixel_score
+from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
+from .likelihood import PATHS, SCORE_NAMES, FrameMaps, Likelihood, LikelihoodSettings, Temperatures, allow_recompiles, parse_scores
+from .modules import ChamferScore, OrientationScore, PixelScore
 
 __all__ = [
-    "SCORE_NAMES", "ChamferScore", "FrameMaps", "Likelihood", "OrientationScore", "PixelScore", "parse_scores",
-    "gather_nearest", "lattice_scores", "sample_scores", "chamfer_score", "chamfer_score_dense", "fuse", "lookup", "orientation_score", "pixel_score", "pixel_score_dense",
+    "SCORE_NAMES", "PATHS", "LOOKUPS", "FrameMaps", "Likelihood", "LikelihoodSettings", "Temperatures", "parse_scores",
+    "allow_recompiles", "PixelScore", "ChamferScore", "OrientationScore", "Capsules", "Overlap", "lattice_overlap",
+    "dense_overlap", "gather_nearest", "lookup", "pixel_score", "chamfer_score", "orientation_score", "fuse",
 ]  # fmt: skip

@@ -15,11 +15,11 @@ For one camera and one particle (a candidate pose):
 Fusion: for each camera and score, ``log softmax(S / T)`` over the particles;
 the log weights add these up over cameras and scores.
 
-Two evaluation paths produce P and C: sample points with lookups (fast, the
-default in tracking; ``mode="nearest"`` integer lookups, or ``"bilinear"``
-which is differentiable) and dense soft silhouettes (the reference path,
-differentiable through the soft rasteriser). Shape letters as in
-:mod:`mocap_torch.cameras`.
+P and C are written here once, as functions of the overlap sums (``I``,
+``A``, the outline's distance sum and count). The kernels of
+:mod:`.kernel` compute those sums, on sample lattices (the tracker's path)
+or on dense soft silhouettes (the differentiable reference). Shape letters as
+in :mod:`mocap_torch.cameras`.
 """
 
 from __future__ import annotations
@@ -29,20 +29,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from ..render.raster import SamplePoints, capsule_lattice, lattice_coordinates
-
-__all__ = [
-    "lookup",
-    "sample_scores",
-    "lattice_scores",
-    "gather_nearest",
-    "pixel_score",
-    "chamfer_score",
-    "pixel_score_dense",
-    "chamfer_score_dense",
-    "orientation_score",
-    "fuse",
-]
+__all__ = ["lookup", "gather_nearest", "pixel_score", "chamfer_score", "orientation_score", "fuse"]
 
 
 def _check_map(x: torch.Tensor, name: str) -> None:
@@ -100,173 +87,23 @@ def gather_nearest(image: torch.Tensor, x: torch.Tensor, y: torch.Tensor, camera
     return torch.where(inside, vals, torch.full_like(vals, outside))
 
 
-def lattice_scores(
-    capsules: torch.Tensor,
-    valid: torch.Tensor,
-    part_weight: torch.Tensor,
-    silhouette: torch.Tensor,
-    silhouette_area: torch.Tensor,
-    distance: torch.Tensor,
-    max_distance: float,
-    n_along: int,
-    n_across: int,
-    n_outline: int,
-    pixel: bool = True,
-    chamfer: bool = True,
-    union: bool = True,
-    occluder_depth: torch.Tensor | None = None,
-) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-    """P and C ``(P, V)`` by integer lookups at the capsules' sample lattices, particles innermost.
-
-    The fast path of the likelihood, laid out for vectorised loops (and
-    ``torch.compile``): the lattice of :func:`~mocap_torch.render.raster.capsule_lattice`
-    is built with the particles as the last, contiguous dimension.
-
-    With ``union`` the model is the union of its parts, as a renderer draws
-    it: an inner point that ``k`` other parts also cover counts ``1 / (k + 1)``
-    of its area (so a leg folded onto another part gains nothing), and an
-    outline point inside another part is not on the model's outline and is
-    left out of C. With ``occluder_depth (V, 1, H, W)`` (camera depth of known
-    obstacles, inf elsewhere), points behind an obstacle are hidden from that
-    camera and left out of both scores.
+def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False) -> torch.Tensor:
+    """P = I / (N + 1) from the overlap sums, ``N = A + S - 2 I`` (clamped at 0).
 
     Args:
-        capsules: ``(8, V, L, P)``: axis end points ``ax, ay, bx, by``,
-            radii ``r0, r1`` in pixels, and camera depths ``z0, z1`` of the ends.
-        valid: ``(V, L, P)`` the part is in front of the camera.
-        part_weight: ``(L,)`` 1 for the parts that take part (partial body).
+        inter: ``I``, model area on the silhouette, pixels.
+        area: ``A``, the model's area, pixels.
+        silhouette_area: ``S``, the silhouette's area; broadcasts with the others.
+        iou: return ``I / (I + N + 1)`` instead, the intersection over union
+            (the fit of a pose), from the same ``N``.
     """
-    V, L, P = valid.shape
-    dt, dev = capsules.dtype, capsules.device
-    c = capsules[..., None, None, :]  # (8, V, L, 1, 1, P)
-    ax, ay, bx, by, r0, r1, z0, z1 = c.unbind(0)
-    cam = torch.arange(V, device=dev).view(V, 1, 1, 1, 1)
-    present = valid.to(dt) * part_weight.view(1, L, 1)  # (V, L, P)
-    w = present[:, :, None, None, :]
-    p = q = None
-
-    def covered(x, y, margin):
-        """How many other present parts cover each point: (V, L, A, C, P)."""
-        # other parts j along a new axis: (V, 1, 1, 1, J, P)
-        cj = capsules[:6, :, None, None, None, :, :]
-        jax, jay, jbx, jby, jr0, jr1 = cj.unbind(0)
-        px, py = x[..., None, :], y[..., None, :]
-        ex, ey = jbx - jax, jby - jay
-        t = (((px - jax) * ex + (py - jay) * ey) / (ex * ex + ey * ey).clamp_min(1e-9)).clamp(0.0, 1.0)
-        dx, dy = px - (jax + t * ex), py - (jay + t * ey)
-        r = jr0 + t * (jr1 - jr0) - margin
-        inside = (dx * dx + dy * dy) < (r * r) * (r > 0)
-        other = 1.0 - torch.eye(L, dtype=dt, device=dev).view(1, L, 1, 1, L, 1)
-        return (inside * other * present[:, None, None, None, :, :]).sum(-2)
-
-    def visible(x, y, frac, margin=0.15):
-        """1 where no known obstacle stands in front of the point."""
-        if occluder_depth is None:
-            return 1.0
-        z = z0 + frac * (z1 - z0)
-        return (gather_nearest(occluder_depth, x, y, cam, float("inf")) > z - margin).to(dt)
-
-    if pixel:
-        along, across = lattice_coordinates(n_along, n_across, dt, dev)
-        x, y, area, frac = capsule_lattice(ax, ay, bx, by, r0, r1, along.view(-1, 1, 1), across.view(-1, 1), n_along, n_across)
-        sil = gather_nearest(silhouette, x, y, cam, 0.0)
-        aw = area * w  # (V, L, A, 1, P)
-        if occluder_depth is not None:
-            aw = aw * visible(x, y, frac)  # (V, L, A, C, P)
-        if union:
-            aw = aw / (1.0 + covered(x, y, 0.0))  # (V, L, A, C, P)
-        if aw.shape[3] == n_across:
-            A = aw.sum((1, 2, 3))
-        else:
-            A = aw.sum((1, 2, 3)) * n_across
-        I = (sil * aw).sum((1, 2, 3))
-        N = (A + silhouette_area[:, None] - 2.0 * I).clamp_min(0.0)
-        p = (I / (N + 1.0)).t()
-    if chamfer:
-        t_out, _ = lattice_coordinates(n_outline, 1, dt, dev)
-        sides = torch.tensor([1.0, -1.0], dtype=dt, device=dev)
-        x, y, _, frac = capsule_lattice(ax, ay, bx, by, r0, r1, t_out.view(1, -1, 1), sides.view(-1, 1, 1), n_outline, 1)
-        d = gather_nearest(distance, x, y, cam, max_distance)  # (V, L, 2, T, P)
-        ow = w.expand_as(d)
-        if occluder_depth is not None:
-            ow = ow * visible(x, y, frac)
-        if union:
-            ow = ow * (covered(x, y, 1.0) == 0)
-        q = (-(d * ow).sum((1, 2, 3)) / ow.sum((1, 2, 3)).clamp_min(1.0)).t()
-    return p, q
+    N = (area + silhouette_area - 2.0 * inter).clamp_min(0.0)
+    return inter / (inter + N + 1.0) if iou else inter / (N + 1.0)
 
 
-def pixel_score(
-    samples: SamplePoints, silhouette: torch.Tensor, silhouette_area: torch.Tensor, mode: str = "nearest"
-) -> torch.Tensor:
-    """P from sample points: ``(P, V)``.
-
-    Args:
-        samples: inner points ``(P, V, L, S, 2)`` with their areas.
-        silhouette: ``(V, 1, H, W)`` in [0, 1].
-        silhouette_area: ``(V,)`` pixels of the silhouette.
-    """
-    sil = lookup(silhouette, samples.inner, 0.0, mode)  # (P, V, L, S)
-    I = (sil * samples.area).sum((2, 3))
-    A = samples.area.sum((2, 3))
-    N = (A + silhouette_area - 2.0 * I).clamp_min(0.0)
-    return I / (N + 1.0)
-
-
-def chamfer_score(samples: SamplePoints, distance: torch.Tensor, outside: float, mode: str = "nearest") -> torch.Tensor:
-    """C from outline points: ``(P, V)``; ``outside`` is the distance given to points off the image."""
-    d = lookup(distance, samples.outline, outside, mode)  # (P, V, L, T)
-    w = samples.outline_weight
-    return -(d * w).sum((2, 3)) / w.sum((2, 3)).clamp_min(1.0)
-
-
-def sample_scores(
-    samples: SamplePoints,
-    silhouette: torch.Tensor,
-    silhouette_area: torch.Tensor,
-    distance: torch.Tensor,
-    max_distance: float,
-    part_weight: torch.Tensor | None = None,
-    pixel: bool = True,
-    chamfer: bool = True,
-    mode: str = "nearest",
-) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-    """P and C ``(P, V)`` from sample points, for the parts whose ``part_weight (L,)`` is 1.
-
-    The same as :func:`pixel_score` and :func:`chamfer_score` with the parts
-    outside the selection dropped, written with a weight instead of an index
-    so that every partial body shares one (compiled) computation.
-    """
-    area, ow = samples.area, samples.outline_weight
-    if part_weight is not None:
-        area = area * part_weight[:, None]
-        ow = ow * part_weight[:, None]
-    p = c = None
-    if pixel:
-        sil = lookup(silhouette, samples.inner, 0.0, mode)
-        I = (sil * area).sum((2, 3))
-        N = (area.sum((2, 3)) + silhouette_area - 2.0 * I).clamp_min(0.0)
-        p = I / (N + 1.0)
-    if chamfer:
-        d = lookup(distance, samples.outline, max_distance, mode)
-        c = -(d * ow).sum((2, 3)) / ow.sum((2, 3)).clamp_min(1.0)
-    return p, c
-
-
-def pixel_score_dense(soft: torch.Tensor, silhouette: torch.Tensor) -> torch.Tensor:
-    """P from soft model silhouettes ``(P, V, H, W)`` and observed ``(V, 1, H, W)``: ``(P, V)``."""
-    _check_map(silhouette, "silhouette")
-    sil = silhouette[:, 0]
-    I = (soft * sil).sum((-2, -1))
-    N = soft.sum((-2, -1)) + sil.sum((-2, -1)) - 2.0 * I
-    return I / (N.clamp_min(0.0) + 1.0)
-
-
-def chamfer_score_dense(outline: torch.Tensor, distance: torch.Tensor) -> torch.Tensor:
-    """C from soft model outlines ``(P, V, H, W)`` and a distance map ``(V, 1, H, W)``: ``(P, V)``."""
-    _check_map(distance, "distance")
-    n = outline.sum((-2, -1))
-    return -(outline * distance[:, 0]).sum((-2, -1)) / n.clamp_min(1e-6)
+def chamfer_score(distance_sum: torch.Tensor, count: torch.Tensor, min_count: float = 1.0) -> torch.Tensor:
+    """C = -(1/n) sum d over the model's outline points, from their distance sum and count ``n`` (at least ``min_count``)."""
+    return -distance_sum / count.clamp_min(min_count)
 
 
 def orientation_score(heading: torch.Tensor, displacement: torch.Tensor | None) -> torch.Tensor:
@@ -284,16 +121,15 @@ def orientation_score(heading: torch.Tensor, displacement: torch.Tensor | None) 
     return -(theta**2) * speed
 
 
-def fuse(scores: dict[str, torch.Tensor], temperatures: dict[str, float], log_weights: torch.Tensor | None = None) -> torch.Tensor:
+def fuse(scores: dict[str, torch.Tensor], temperatures: dict[str, float]) -> torch.Tensor:
     """Softmax fusion in log space.
 
     Args:
         scores: name -> ``(P, V)`` per-camera scores (P, C) or ``(P,)`` (O).
         temperatures: name -> temperature.
-        log_weights: ``(P,)`` prior log weights, or None.
 
     Returns:
-        ``(P,)``: ``log w + sum over scores and cameras of log softmax_P(S / T)``.
+        ``(P,)``: the sum over scores and cameras of ``log softmax_P(S / T)``.
         A camera whose scores are equal for all particles adds a constant,
         which leaves the normalised weights unchanged.
     """
@@ -307,4 +143,4 @@ def fuse(scores: dict[str, torch.Tensor], temperatures: dict[str, float], log_we
         out = term if out is None else out + term
     if out is None:
         raise ValueError("fuse needs at least one score, got none")
-    return out if log_weights is None else log_weights + out
+    return out

@@ -210,6 +210,7 @@
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="2.6" velocity="8" effort="0"/>
   </joint>
+  <mocap_body standing_height="0.93"/>
   <mocap_capsule name="torso" link="pelvis" start="0 0 0.02" end="0 0 0.46" radius_start="0.13" radius_end="0.15"/>
   <mocap_capsule name="head" link="head" start="0 0 0.1" end="0 0 0.165" radius_start="0.085" radius_end="0.095"/>
   <mocap_marker name="Pelvis" link="pelvis" xyz="0 0 0"/>

@@ -1,0 +1,90 @@
+"""The model drawn over the cameras' images: PNG mosaics every few frames, and ``overlay.mp4``."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import torch.nn.functional as F
+from PIL import Image
+
+from ..capture._io import atomic_path, atomic_write
+from ..render.draw import draw_model, mosaic
+
+__all__ = ["write_overlay", "VideoWriter"]
+
+
+def write_overlay(folder: Path, index: int, images, cameras, body, pose, truth=None) -> Path:
+    """``folder/frame_<index>.png``: the model at ``pose`` over ``images (V, C, H, W)``, a mosaic of the views.
+
+    ``truth (J, 3)`` (NaN where unknown), when given, is drawn as red dots.
+    """
+    folder.mkdir(exist_ok=True)
+    img = Image.fromarray(mosaic(draw_model(images, cameras, body, pose, truth=truth)))
+    path = folder / f"frame_{index:06d}.png"
+    atomic_write(path, lambda f: img.save(f, format="PNG"), sync=False)
+    return path
+
+
+class VideoWriter:
+    """The overlay mosaic of every frame into an mp4 (PyAV, H.264), at ``scale`` of the images' size.
+
+    Written under a temporary name (``capture._io.atomic_path``) and renamed
+    to its path when closed; dropped by :meth:`abort`.
+    """
+
+    def __init__(self, path: Path, fps: float, scale: float = 0.5):
+        self.path, self.fps, self.scale = path, fps, scale
+        self._atomic = atomic_path(path)
+        self.tmp = self._atomic.__enter__()
+        self.container = None
+        self.stream = None
+        self._done = False
+
+    def add(self, images, cameras, body, pose) -> None:
+        imgs = F.interpolate(images.float(), scale_factor=self.scale, mode="area")
+        frame = mosaic(draw_model(imgs, cameras.scaled(self.scale), body, pose))
+        if self.container is None:
+            self.container = av.open(str(self.tmp), mode="w", format="mp4")
+            self.stream = self.container.add_stream("libx264", rate=Fraction(self.fps).limit_denominator(1000))
+            self.stream.width, self.stream.height = frame.shape[1] // 2 * 2, frame.shape[0] // 2 * 2
+            self.stream.pix_fmt = "yuv420p"
+        frame = frame[: self.stream.height, : self.stream.width]
+        for packet in self.stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
+            self.container.mux(packet)
+
+    def close(self) -> None:
+        if self._done:
+            return
+        if self.container is None:  # no frame: no video
+            self.abort()
+            return
+        try:
+            for packet in self.stream.encode():
+                self.container.mux(packet)
+            self.container.close()
+            self.container = None
+        except BaseException:
+            self.abort()
+            raise
+        self._done = True
+        self._atomic.__exit__(None, None, None)  # synced, renamed to overlay.mp4
+
+    def abort(self) -> None:
+        """Drop the unfinished video (nothing half-written is left in the run folder)."""
+        if self._done:
+            return
+        self._done = True
+        if self.container is not None:
+            try:
+                self.container.close()
+            except Exception:
+                pass
+            self.container = None
+        err = RuntimeError("overlay video abandoned")
+        try:
+            self._atomic.__exit__(RuntimeError, err, None)  # removes the temporary file
+        except RuntimeError:
+            pass

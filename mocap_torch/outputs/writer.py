@@ -1,0 +1,101 @@
+"""The files of a run folder, each written atomically: what ``mocap-track`` leaves behind.
+
+| file | what |
+| --- | --- |
+| ``trajectory.trc``, ``trajectory.c3d`` | the tracked joints (metres; millimetres in the C3D) |
+| ``states.csv`` | per frame the pose, fit, ESS, cameras, flags |
+| ``metrics.json``, ``errors.csv``, ``error_over_time.png`` | with ground truth: errors and recovery |
+| ``overlays/frame_*.png``, ``overlay.mp4`` | the model over the views |
+| ``background/<cam>.png`` | the plates estimated when the capture has none |
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from ..capture import Trc, write_trc
+from ..capture._io import atomic_write
+from ..capture.c3d_io import write_c3d
+from .overlay import VideoWriter, write_overlay
+from .plots import plot_errors
+from .tables import write_errors, write_json, write_states
+
+__all__ = ["RunWriter", "write_background"]
+
+
+def write_background(folder: Path, names, plates) -> Path:
+    """``folder/background/<cam>.png`` of plates ``(V, C, h, w)`` in [0, 1]; returns that folder."""
+    folder = Path(folder) / "background"
+    for name, img in zip(names, plates):
+        arr = (img.permute(1, 2, 0).cpu().numpy() * 255).round().clip(0, 255).astype(np.uint8)
+        pil = Image.fromarray(arr.squeeze(-1) if arr.shape[-1] == 1 else arr)
+        atomic_write(folder / f"{name}.png", lambda f, pil=pil: pil.save(f, format="PNG"))
+    return folder
+
+
+class RunWriter:
+    """Writes one run's outputs into ``folder``.
+
+    Args:
+        folder: the run folder (created).
+        body: the tracked body model (joint and degree-of-freedom names, drawing).
+        fps: the capture's frame rate.
+        overlay_every: draw an overlay PNG every k-th tracked frame (0: never).
+        video: write ``overlay.mp4`` (every frame).
+        plots: write ``error_over_time.png`` with the metrics.
+        truth: the ground truth (:class:`~mocap_torch.capture.Trc`) for the overlays' red dots, or None.
+    """
+
+    def __init__(self, folder: Path, body, fps: float, overlay_every: int = 50, video: bool = False, plots: bool = True, truth: Trc | None = None):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.body, self.fps = body, float(fps)
+        self.every, self.plots, self.truth = int(overlay_every), bool(plots), truth
+        self.video = None
+        self._video = bool(video)
+        self._frames = 0
+
+    def frame(self, images, cameras, index: int, pose) -> None:
+        """The overlays of one tracked frame (capture frame ``index``, ``images (V, C, H, W)`` at the input size)."""
+        if self._video:
+            if self.video is None:
+                self.video = VideoWriter(self.folder / "overlay.mp4", self.fps)
+            self.video.add(images, cameras, self.body, pose)
+        if self.every and self._frames % self.every == 0:
+            write_overlay(self.folder / "overlays", index, images, cameras, self.body, pose, self._truth_at(index))
+        self._frames += 1
+
+    def _truth_at(self, index: int):
+        t = self.truth
+        if t is None or index >= t.n_frames:
+            return None
+        return np.stack([t.xyz[index, t.index(n)] if n in t.names else np.full(3, np.nan) for n in self.body.joint_names])
+
+    def trajectory(self, joints: np.ndarray, start: int) -> None:
+        """``trajectory.trc`` of joints ``(F, J, 3)`` from capture frame ``start``; the first thing written at the end."""
+        frame_numbers = np.arange(start, start + joints.shape[0]) + 1
+        write_trc(self.folder / "trajectory.trc", Trc(list(self.body.joint_names), joints, self.fps, frame_numbers, (frame_numbers - 1) / self.fps))
+
+    def close_video(self) -> None:
+        if self.video is not None:
+            self.video.close()
+
+    def abort(self) -> None:
+        """Drop what cannot be finished (the video)."""
+        if self.video is not None:
+            self.video.abort()
+
+    def results(self, joints: np.ndarray, frames) -> None:
+        """``trajectory.c3d`` and ``states.csv`` of the tracked frames (:class:`~mocap_torch.tracker.TrackedFrame`)."""
+        write_c3d(self.folder / "trajectory.c3d", list(self.body.joint_names), joints, self.fps)
+        write_states(self.folder / "states.csv", self.body.dof_names, frames, self.fps)
+
+    def metrics(self, metrics: dict, per_frame: dict, start: int, occlusions) -> None:
+        """``metrics.json``, ``errors.csv`` and (with ``plots``) ``error_over_time.png``."""
+        write_json(self.folder / "metrics.json", metrics)
+        write_errors(self.folder / "errors.csv", per_frame, start)
+        if self.plots:
+            plot_errors(self.folder / "error_over_time.png", per_frame, occlusions, self.fps)

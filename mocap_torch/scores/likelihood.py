@@ -1,0 +1,368 @@
+"""The likelihood: poses against one frame's maps -> fused log-weight increments.
+
+It is the model side of the filter: given the frame's observations and
+cameras (:class:`FrameMaps`), it maps poses ``(P, D)`` (and which parts to
+look at) to log weights ``(P,)``. Every use of P and C goes through it and
+its one kernel (:mod:`.kernel`): the particle weights, the fit of an
+estimate and the initialisation search.
+
+Settings that decide the result live in the frozen :class:`LikelihoodSettings`;
+``compile`` and ``profile`` (how fast, and whether it is timed) are apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from .._checks import check_choice, check_positive
+from ..body import BodyModel
+from ..cameras import Cameras
+from ..render.raster import project_parts
+from .functional import fuse, pixel_score
+from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
+from .modules import ChamferScore, OrientationScore, PixelScore
+
+__all__ = ["SCORE_NAMES", "parse_scores", "Temperatures", "LikelihoodSettings", "FrameMaps", "Likelihood", "PATHS"]
+
+SCORE_NAMES = ("P", "C", "O")
+PATHS = ("samples", "dense")
+
+
+def parse_scores(selection: str) -> tuple[str, ...]:
+    """``"PCO"`` -> ``("P", "C", "O")``; any non-empty subset in any order, each letter once."""
+    sel = str(selection).strip().upper()
+    if not sel or any(c not in SCORE_NAMES for c in sel) or len(set(sel)) != len(sel):
+        raise ValueError(f"scores must be a non-empty subset of P, C, O such as PCO, PC, PO, P, C; got {selection!r}")
+    return tuple(c for c in SCORE_NAMES if c in sel)
+
+
+@dataclass(frozen=True)
+class Temperatures:
+    """The softmax temperatures of the scores (the fusion divides each score by its own)."""
+
+    P: float = 0.3
+    C: float = 1.0
+    O: float = 0.05
+
+    def __post_init__(self) -> None:
+        for k in ("P", "C", "O"):
+            check_positive(getattr(self, k), k)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"P": self.P, "C": self.C, "O": self.O}
+
+
+@dataclass(frozen=True)
+class LikelihoodSettings:
+    """What decides the likelihood's values.
+
+    Attributes:
+        scores: which scores are fused, e.g. ``"PCO"``.
+        temperatures: their softmax temperatures.
+        path: ``"samples"`` (sample lattices, fast) or ``"dense"`` (soft
+            rasteriser over the whole image; the reference).
+        lookup: ``"nearest"`` (integer lookups) or ``"bilinear"``
+            (differentiable in the pose), sample path.
+        n_along, n_across, n_outline: the sample lattice per part.
+        sigma: soft-silhouette edge width in pixels (dense path).
+        union: score the union of the parts (overlaps counted once, hidden
+            outline points left out), as a renderer would; sample path.
+        occluders: leave out model points behind the known obstacles
+            (``FrameMaps.occluder_depth``).
+        chunk: particles per kernel call on the sample path; more are scored
+            in blocks of this many, whose per-point buffers stay in the caches
+            (in one call, 4,000 particles ran about 25 % slower per particle
+            than 1,000 on our 2-core machines). It does not change the values.
+    """
+
+    scores: str = "PCO"
+    temperatures: Temperatures = field(default_factory=Temperatures)
+    path: str = "samples"
+    lookup: str = "nearest"
+    n_along: int = 6
+    n_across: int = 3
+    n_outline: int = 6
+    sigma: float = 0.5
+    union: bool = True
+    occluders: bool = True
+    chunk: int = 1024
+
+    def __post_init__(self) -> None:
+        parse_scores(self.scores)
+        if not isinstance(self.temperatures, Temperatures):
+            raise ValueError(f"temperatures must be a Temperatures, got {self.temperatures!r}")
+        check_choice(self.path, PATHS, "path")
+        check_choice(self.lookup, LOOKUPS, "lookup")
+        for k in ("n_along", "n_across", "n_outline", "chunk"):
+            check_positive(getattr(self, k), k, integer=True)
+        check_positive(self.sigma, "sigma")
+
+    @property
+    def selected(self) -> tuple[str, ...]:
+        return parse_scores(self.scores)
+
+
+@dataclass(frozen=True)
+class FrameMaps:
+    """What the scores read for one frame, at the processing resolution.
+
+    Attributes:
+        cameras: the cameras scaled to the maps' resolution.
+        silhouette: ``(V, 1, H, W)`` in [0, 1].
+        distance: ``(V, 1, H, W)`` distance to the nearest edge, pixels.
+        silhouette_area: ``(V,)``.
+        max_distance: the distance given to outline points off the image.
+        camera_weight: ``(V,)`` 1 for cameras that take part this frame, 0 for
+            dropped ones (their scores are flat).
+        occluder_depth: ``(V, 1, H, W)`` camera depth of known obstacles (inf
+            where none), or None: model points behind them are left out.
+    """
+
+    cameras: Cameras
+    silhouette: torch.Tensor
+    distance: torch.Tensor
+    silhouette_area: torch.Tensor
+    max_distance: float
+    camera_weight: torch.Tensor | None = None
+    occluder_depth: torch.Tensor | None = None
+
+    @classmethod
+    def from_observations(cls, obs, cameras: Cameras, camera_weight=None, occluder_depth=None, max_distance=None) -> "FrameMaps":
+        sil = obs.silhouette
+        dist = obs.distance
+        area = getattr(obs, "silhouette_area", None)
+        if area is None:
+            area = sil.sum((1, 2, 3))
+        md = float(dist.amax()) if max_distance is None else float(max_distance)
+        return cls(cameras, sil, dist, area, md, camera_weight, occluder_depth)
+
+
+def allow_recompiles(limit: int = 64) -> None:
+    """Raise dynamo's per-function recompile limit for this process (an application's choice, not the library's).
+
+    Every :class:`Likelihood` in a process shares the compiled variants of its
+    stages (one per body, camera count, map size and score selection): a
+    sweep or a benchmark in one process needs more than dynamo's default 8
+    before a stage would silently fall back to eager.
+    """
+    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, int(limit))
+
+
+class Likelihood(nn.Module):
+    """The fused likelihood of poses against one frame.
+
+    Args:
+        body: the body model.
+        settings: a :class:`LikelihoodSettings` (defaults when None); keyword
+            ``overrides`` replace its fields, e.g. ``Likelihood(body, scores="PC")``.
+        compile: run the sample path through ``torch.compile``: one graph for
+            every partial body and particle count (the particle dimension is
+            dynamic); the first call compiles (tens of seconds, seconds once
+            inductor's on-disk cache is warm). Where compiling fails (no C++
+            compiler, an unsupported backend) it warns once and runs eager.
+            Bilinear lookups (for gradients) always run eager.
+        profile: accumulate seconds per stage (kinematics, projection, scores)
+            in ``timings`` (synchronising CUDA first). Compiled, the lattice
+            and its lookups are one fused kernel: its time is the ``scores``
+            stage (rendering the sample lattice included).
+    """
+
+    def __init__(self, body: BodyModel, settings: LikelihoodSettings | None = None, *, compile: bool = False, profile: bool = False, **overrides):
+        super().__init__()
+        settings = settings if settings is not None else LikelihoodSettings()
+        self.settings = dataclasses.replace(settings, **overrides) if overrides else settings
+        self.body = body
+        self.selected = self.settings.selected
+        T = self.settings.temperatures
+        self.P, self.C, self.O = PixelScore(T.P), ChamferScore(T.C), OrientationScore(T.O)
+        self.profile = bool(profile)
+        self.timings: dict[str, float] = {}
+        self._part_weights: dict = {}
+        # separate compiled stages: fused as one graph, inductor recomputes the
+        # kinematics inside the per-point loops, which is slower than apart
+        self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl}
+        self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
+
+    @property
+    def compiled(self) -> bool:
+        """The sample path runs compiled (False after a failed compile fell back to eager)."""
+        return bool(self._compiled)
+
+    @property
+    def temperatures(self) -> dict[str, float]:
+        return {"P": self.P.temperature, "C": self.C.temperature, "O": self.O.temperature}
+
+    # ------------------------------------------------------------ stages
+    def _tick(self, stage: str, t0: float) -> None:
+        if self.body.device.type == "cuda":
+            torch.cuda.synchronize()
+        self.timings[stage] = self.timings.get(stage, 0.0) + time.perf_counter() - t0
+
+    def _run(self, stage: str, *args):
+        """One stage, compiled when asked (falling back to eager if compiling fails), timed with ``profile``."""
+        t = time.perf_counter() if self.profile else 0.0
+        fn = self._compiled.get(stage)
+        if fn is None:
+            out = self._stages[stage](*args)
+        else:
+            # the particle dimension (first of the poses and axes, last of the capsules) changes
+            # between calls (init search, filter, benchmark): one dynamic graph, no recompiles
+            varying = [(x, x.ndim - 1) for x in (*args[0], args[1])] if stage == "scores" else [(args[0], 0)]
+            for x, dim in varying:
+                if x.shape[dim] > 1:
+                    torch._dynamo.maybe_mark_dynamic(x, dim)
+            try:
+                out = fn(*args)
+            except Exception as e:  # compile errors surface at the first call
+                out = self._stages[stage](*args)  # raises as eager would, if the input is at fault
+                warnings.warn(f"torch.compile failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); the likelihood runs eager")
+                self._compiled = {}
+        if self.profile:
+            self._tick(stage, t)
+        return out
+
+    def _kinematics_impl(self, q):
+        """Poses ``(P, D)`` -> part axes ``(P, L, 2, 3)`` in the world."""
+        return self.body(q).axes
+
+    def _projection_impl(self, axes, cameras):
+        """Part axes -> :class:`Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``."""
+        proj = project_parts(axes, self.body.radii, cameras)
+        return Capsules.from_projection(proj), proj.valid.permute(1, 2, 0).contiguous()
+
+    def _project(self, q, cameras):
+        """Poses -> capsules and validity (:meth:`_projection_impl`), staged."""
+        return self._run("projection", self._run("kinematics", q), cameras)
+
+    def _scores_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders):
+        """The lattice kernel and the scores P, C ``(P, V)`` made of it (one fused stage when compiled)."""
+        s = self.settings
+        pixel, chamfer = "P" in self.selected, "C" in self.selected
+        o = lattice_overlap(
+            caps, valid, part_weight, silhouette, distance, max_distance,
+            s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occluders, s.lookup,
+        )  # fmt: skip
+        p = self.P(o.inter, o.area, silhouette_area[:, None]).t() if pixel else None
+        c = self.C(o.distance_sum, o.count).t() if chamfer else None
+        return p, c
+
+    def _occluders(self, maps: FrameMaps):
+        return maps.occluder_depth if self.settings.occluders else None
+
+    def _sample_path(self, q, part_weight, maps: FrameMaps):
+        """FK -> projection -> sample lattice -> P and C ``(P, V)``, in blocks of ``chunk`` particles."""
+        if q.shape[0] > self.settings.chunk:
+            # the scores are per particle, so the result is the same
+            outs = [self._sample_path(c, part_weight, maps) for c in q.split(self.settings.chunk)]
+            return tuple(None if o[0] is None else torch.cat(o) for o in zip(*outs))
+        args = (part_weight, maps.silhouette, maps.silhouette_area, maps.distance, maps.max_distance, self._occluders(maps))
+        if self.settings.lookup == "bilinear":  # for gradients: eager, autograd through the lookups
+            kin = self.body(q)
+            caps, valid = self._projection_impl(kin.axes, maps.cameras)
+            return self._scores_impl(caps, valid, *args)
+        caps, valid = self._project(q, maps.cameras)
+        return self._run("scores", caps, valid, *args)
+
+    def part_weight(self, parts) -> torch.Tensor:
+        """``(L,)`` 1 for the selected parts (all when ``parts`` is None), cached per selection."""
+        key = (None if parts is None else tuple(int(p) for p in parts), self.body.device, self.body.dtype)
+        w = self._part_weights.get(key)
+        if w is None:
+            w = torch.zeros(self.body.L, dtype=self.body.dtype, device=self.body.device)
+            w[list(range(self.body.L)) if parts is None else list(key[0])] = 1.0
+            self._part_weights[key] = w
+        return w
+
+    # ------------------------------------------------------------ overlap (fit, search)
+    def overlap(self, q: torch.Tensor, maps: FrameMaps, parts=None, *, union: bool | None = None, occluders: bool | None = None, chamfer: bool = False) -> Overlap:
+        """The kernel's sums ``(P, V)`` for poses ``(P, D)`` (eager; P's always, C's with ``chamfer``).
+
+        ``union`` and ``occluders`` default to the settings' (what the weights use).
+        """
+        s = self.settings
+        if s.path == "dense":
+            kin = self.body(q)
+            proj = project_parts(kin.axes, kin.radii, maps.cameras)
+            if parts is not None:
+                proj = proj.select(list(parts))
+            return dense_overlap(proj, maps.silhouette, maps.distance, s.sigma, True, chamfer)
+        union = s.union if union is None else union
+        use_occ = s.occluders if occluders is None else occluders
+        kin = self.body(q)
+        caps, valid = self._projection_impl(kin.axes, maps.cameras)
+        o = lattice_overlap(
+            caps, valid, self.part_weight(parts), maps.silhouette, maps.distance, maps.max_distance,
+            s.n_along, s.n_across, s.n_outline, True, chamfer, union, maps.occluder_depth if use_occ else None, s.lookup,
+        )  # fmt: skip
+        return Overlap(*(None if x is None else x.t() for x in o))
+
+    def pixel(self, q: torch.Tensor, maps: FrameMaps, *, iou: bool = False, **kw) -> torch.Tensor:
+        """P ``(P, V)`` of poses, whatever the selected scores (or, with ``iou``, I / (I + N + 1)); dropped cameras 0.
+
+        Keywords go to :meth:`overlap`.
+        """
+        o = self.overlap(q, maps, **kw)
+        p = pixel_score(o.inter, o.area, maps.silhouette_area, iou=iou)
+        if maps.camera_weight is not None:
+            p = p * maps.camera_weight.to(p.dtype)
+        return p
+
+    # ------------------------------------------------------------ scores and weights
+    def scores(
+        self,
+        q: torch.Tensor,
+        maps: FrameMaps,
+        parts=None,
+        displacement: torch.Tensor | None = None,
+        use_orientation: bool = True,
+    ) -> dict[str, torch.Tensor]:
+        """Raw scores of poses ``(P, D)``: name -> ``(P, V)`` for P and C, ``(P,)`` for O.
+
+        ``parts`` restricts P and C to a partial body (indices of parts); O
+        is computed when selected and ``use_orientation`` (the torso factor).
+        """
+        out: dict[str, torch.Tensor] = {}
+        pixel, chamfer = "P" in self.selected, "C" in self.selected
+        if pixel or chamfer:
+            if self.settings.path == "samples":
+                p, c = self._sample_path(q, self.part_weight(parts), maps)
+            else:
+                o = self.overlap(q, maps, parts, chamfer=chamfer)
+                p = self.P(o.inter, o.area, maps.silhouette_area) if pixel else None
+                c = self.C(o.distance_sum, o.count) if chamfer else None
+            if p is not None:
+                out["P"] = p
+            if c is not None:
+                out["C"] = c
+            if maps.camera_weight is not None:
+                cw = maps.camera_weight.to(q.dtype)
+                for k in ("P", "C"):
+                    if k in out:
+                        out[k] = out[k] * cw  # a dropped camera scores every particle 0: flat
+        if "O" in self.selected and use_orientation:
+            out["O"] = self.O(q[:, self.body.heading_dof], displacement)
+        return out
+
+    def forward(
+        self,
+        q: torch.Tensor,
+        maps: FrameMaps,
+        parts=None,
+        displacement: torch.Tensor | None = None,
+        use_orientation: bool = True,
+    ) -> torch.Tensor:
+        """Fused log-weight ``(P,)`` of poses ``(P, D)``."""
+        s = self.scores(q, maps, parts, displacement, use_orientation)
+        if not s:
+            return torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
+        return fuse(s, self.temperatures)
+
+    def extra_repr(self) -> str:
+        s = self.settings
+        return f"scores={s.scores!r}, path={s.path!r}, lookup={s.lookup!r}, union={s.union}, compiled={self.compiled}"

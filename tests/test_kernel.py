@@ -1,0 +1,132 @@
+"""The one P and C kernel against a naive loop over particles, cameras, parts and lattice points."""
+
+import math
+
+import pytest
+import torch
+
+from _synthetic import maps_for, other_body, room_cameras
+from mocap_torch.body import load_body
+from mocap_torch.capture import Obstacle
+from mocap_torch.render.occluders import obstacle_depth
+from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, lattice_overlap, pixel_score
+
+
+def _lattice(ax, ay, bx, by, r0, r1, n_along, across):
+    """The documented lattice of one capsule, in plain Python: [(x, y, area, frac)] per point."""
+    ex, ey = bx - ax, by - ay
+    length = max(math.hypot(ex, ey), 1e-6)
+    ux, uy = ex / length, ey / length
+    total = r0 + length + r1
+    out = []
+    for i in range(n_along):
+        ell = (i + 0.5) / n_along * total - r0
+        frac = min(max(ell / length, 0.0), 1.0)
+        if ell < 0:
+            w = math.sqrt(max(r0 * r0 - ell * ell, 0.0))
+        elif ell > length:
+            w = math.sqrt(max(r1 * r1 - (ell - length) ** 2, 0.0))
+        else:
+            w = r0 + frac * (r1 - r0)
+        for c in across:
+            off = c * w
+            out.append((ax + ell * ux - off * uy, ay + ell * uy + off * ux, total / n_along * 2.0 / len(across) * w, frac))
+    return out
+
+
+def _inside(x, y, cap, margin):
+    ax, ay, bx, by, r0, r1 = cap
+    ex, ey = bx - ax, by - ay
+    t = min(max(((x - ax) * ex + (y - ay) * ey) / max(ex * ex + ey * ey, 1e-9), 0.0), 1.0)
+    r = r0 + t * (r1 - r0) - margin
+    return r > 0 and (x - ax - t * ex) ** 2 + (y - ay - t * ey) ** 2 < r * r
+
+
+def _read(img, x, y, outside):
+    H, W = img.shape
+    u, v = round(x), round(y)  # round half to even, as torch.round
+    return float(img[v, u]) if 0 <= u <= W - 1 and 0 <= v <= H - 1 else outside
+
+
+def _naive(caps, valid, weight, sil, dist, maxd, n_along, n_across, n_outline, union, occ):
+    """I, A, distance sum and count ``(V, P)`` by loops."""
+    V, L, P = valid.shape
+    out = torch.zeros(4, V, P, dtype=torch.float64)
+    across = [-1.0 + (2 * j + 1) / n_across for j in range(n_across)]
+    for p in range(P):
+        for v in range(V):
+            c = [[float(caps[k][v, l, p]) for k in range(8)] for l in range(L)]
+            present = [bool(valid[v, l, p]) and float(weight[l]) > 0 for l in range(L)]
+            for l in range(L):
+                if not present[l]:
+                    continue
+                ax, ay, bx, by, r0, r1, z0, z1 = c[l]
+
+                def seen(x, y, frac):
+                    if occ is None:
+                        return True
+                    d = _read(occ[v, 0], x, y, float("inf"))
+                    return d > z0 + frac * (z1 - z0) - 0.15
+
+                for x, y, a, frac in _lattice(ax, ay, bx, by, r0, r1, n_along, across):
+                    if not seen(x, y, frac):
+                        continue
+                    k = sum(_inside(x, y, c[j][:6], 0.0) for j in range(L) if j != l and present[j]) if union else 0
+                    out[0, v, p] += _read(sil[v, 0], x, y, 0.0) * a / (1 + k)
+                    out[1, v, p] += a / (1 + k)
+                for x, y, _, frac in _lattice(ax, ay, bx, by, r0, r1, n_outline, [1.0, -1.0]):
+                    if not seen(x, y, frac):
+                        continue
+                    if union and any(_inside(x, y, c[j][:6], 1.0) for j in range(L) if j != l and present[j]):
+                        continue
+                    out[2, v, p] += _read(dist[v, 0], x, y, maxd)
+                    out[3, v, p] += 1.0
+    return out
+
+
+@pytest.fixture(scope="module")
+def frame():
+    truth = other_body("full")
+    cams = room_cameras(160, 120)
+    g = torch.Generator().manual_seed(3)
+    q = truth.zero_pose(1)
+    q[0, :2] = torch.tensor([3.4, 2.9])
+    maps = maps_for(truth, q, cams)
+    model = load_body("full", height=1.8)
+    qs = model.clamp(model.zero_pose(6) + 0.3 * torch.randn(6, model.D, generator=g))
+    qs[:, :2] = torch.tensor([3.4, 2.9]) + 0.2 * torch.randn(6, 2, generator=g)
+    dist = torch.rand(maps.distance.shape, generator=g) * 20  # not a real distance map: any values test the lookups
+    box = Obstacle(center=(2.6, 2.2, 0.5), size=(0.6, 0.6, 1.0), yaw=0.3)
+    occ = obstacle_depth(cams, [box], 120, 160)
+    return model, cams, maps, qs, dist, occ
+
+
+@pytest.mark.parametrize("union", [False, True])
+@pytest.mark.parametrize("occluded", [False, True])
+@pytest.mark.parametrize("partial", [False, True])
+def test_kernel_equals_naive_loop(frame, union, occluded, partial):
+    model, cams, maps, qs, dist, occ = frame
+    lik = Likelihood(model)
+    caps, valid = lik._project(qs, cams)
+    parts = model.factors[1].cumulative_parts if partial else None
+    w = lik.part_weight(parts)
+    o = lattice_overlap(caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, True, True, union, occ if occluded else None)
+    ref = _naive(caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, union, occ if occluded else None)
+    for got, want in zip(o, ref):
+        assert torch.allclose(got.double(), want, rtol=1e-4, atol=1e-3), (got, want)
+    assert ref[0].sum() > 0 and ref[3].sum() > 0  # the test sees the subject
+
+
+def test_likelihood_scores_are_the_kernels(frame):
+    """P and C of the weights, the fit's IoU and the search's P all come from the kernel's sums."""
+    model, cams, maps, qs, dist, occ = frame
+    fm = FrameMaps(cams, maps.silhouette, dist, maps.silhouette_area, 30.0, occluder_depth=occ)
+    lik = Likelihood(model, scores="PC")
+    caps, valid = lik._project(qs, cams)
+    ref = _naive(caps, valid, lik.part_weight(None), maps.silhouette, dist, 30.0, 6, 3, 6, True, occ)
+    S = maps.silhouette_area.double()[:, None]
+    s = lik.scores(qs, fm)
+    assert torch.allclose(s["P"].double(), pixel_score(ref[0], ref[1], S).t(), rtol=1e-4, atol=1e-6)
+    assert torch.allclose(s["C"].double(), chamfer_score(ref[2], ref[3]).t(), rtol=1e-4, atol=1e-4)
+    iou = lik.pixel(qs, fm, iou=True)
+    assert torch.allclose(iou.double(), pixel_score(ref[0], ref[1], S, iou=True).t(), rtol=1e-4, atol=1e-6)
