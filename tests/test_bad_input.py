@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from mocap_torch.capture import load_capture, read_scene, write_calibration
-from mocap_torch.capture.folder import _check_png, _read_image
+from mocap_torch.capture.png import _check_png, _read_image
 from mocap_torch.errors import CaptureError
 from test_capture import H, V, W, make_calibs, write_tiny, write_video, _codec
 

@@ -471,7 +471,7 @@ def test_video_dropped_frames_keep_step(tmp_path, caplog):
 
 def test_video_frame_that_does_not_decode(tmp_path, monkeypatch):
     """A frame the decoder fails on: that camera is absent from it, and the video reads on after it."""
-    from mocap_torch.capture.folder import _VideoSource
+    from mocap_torch.capture.video import _VideoSource
 
     root = tmp_path / "vid"
     _video_capture(root, 12)

@@ -17,7 +17,7 @@ from PIL import Image
 
 from mocap_torch.body import load_body
 from mocap_torch.capture import load_capture
-from mocap_torch.capture.folder import _read_image
+from mocap_torch.capture.png import _read_image
 from mocap_torch.config import register
 from mocap_torch.errors import CaptureError
 from mocap_torch.observe import ObservationModel

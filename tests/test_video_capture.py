@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_dir
 from PIL import Image
 
 from mocap_torch.capture import load_capture
-from mocap_torch.capture.folder import _VideoSource
+from mocap_torch.capture.video import _VideoSource
 from mocap_torch.config import register
 from mocap_torch.paths import config_dir
 from mocap_torch.synth import cached_scene

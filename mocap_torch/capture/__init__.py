@@ -11,9 +11,11 @@ Every problem with a file is a :class:`mocap_torch.errors.CaptureError` naming i
 
 from ..errors import CaptureError
 from .calibration import CameraCalibration, read_calibration, write_calibration
-from .folder import VIDEO_EXTENSIONS, Capture, CaptureWriter, FrameBatch, load_capture
+from .reader import Capture, FrameBatch, load_capture
 from .scene import Obstacle, Occlusion, Scene, read_scene, write_scene
 from .trc import Trc, read_trc, write_trc
+from .video import VIDEO_EXTENSIONS
+from .writer import CaptureWriter
 
 __all__ = [
     "CaptureError",

@@ -8,7 +8,7 @@ switch interval: measured on two cores, the tracker's observation stage ran
 1.5 to 3x slower beside its own decoding threads than alone. A child process
 has a GIL of its own.
 
-:func:`process_frames` yields the same :class:`~.folder.FrameBatch` stream as
+:func:`process_frames` yields the same :class:`~.reader.FrameBatch` stream as
 ``Capture.frames``: the child opens the capture (already checked by the
 caller), streams it with its decoding threads and copies each frame into one
 of a few shared-memory slots (8-bit, a quarter of the bytes), which the caller
@@ -29,7 +29,7 @@ from typing import Iterator
 import torch
 
 from ..errors import CaptureError
-from .folder import Capture, FrameBatch
+from .reader import Capture, FrameBatch
 
 __all__ = ["process_frames", "can_spawn"]
 

@@ -1,4 +1,6 @@
-"""The capture folder (``dataset-format.md``): :func:`load_capture` reads it, :class:`CaptureWriter` writes it.
+"""Reading a capture folder (``dataset-format.md``): :func:`load_capture` / :class:`Capture`, the
+:class:`FrameBatch` stream, and the per-camera image sources (videos are in :mod:`.video`, PNG
+checks and decoding in :mod:`.png`, writing in :mod:`.writer`).
 
 Frames stream: :meth:`Capture.frames` decodes the next frames in background
 threads (one per camera, so a camera's video is always decoded in order by the
@@ -23,34 +25,30 @@ from __future__ import annotations
 import logging
 import os
 import re
-import struct
 import sys
 import threading
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator, NamedTuple, Sequence
 
 import numpy as np
 import torch
-from PIL import Image
 
 from ..cameras import Cameras
 from ..errors import CaptureError
-from ._io import atomic_write
-from .calibration import CameraCalibration, read_calibration, write_calibration
-from .scene import Scene, read_scene, write_scene
-from .trc import Trc, read_trc, write_trc
+from .calibration import CameraCalibration, read_calibration
+from .png import _check_png, _read_image
+from .scene import Scene, read_scene
+from .trc import Trc, read_trc
+from .video import VIDEO_EXTENSIONS, _VideoSource
 
-__all__ = ["Capture", "CaptureWriter", "FrameBatch", "load_capture", "VIDEO_EXTENSIONS", "DROP_REASONS"]
+__all__ = ["Capture", "FrameBatch", "load_capture", "DROP_REASONS"]
 
 log = logging.getLogger("mocap_torch.capture")
 
-VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv")
 _FRAME_RE = re.compile(r"^(\d+)\.png$", re.IGNORECASE)
 _LUMA = (0.299, 0.587, 0.114)  # ITU-R BT.601, as PIL's convert("L")
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
 DROP_REASONS = ("missing", "blank", "unreadable")  # why a camera is absent from a frame
 _MAX_UNREADABLE_LOGGED = 3  # per camera; the rest are counted in the tracker's summary
 
@@ -107,61 +105,6 @@ def _ranges(frames: Sequence[int], limit: int = 4) -> str:
     text = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs[:limit]]
     rest = sum(b - a + 1 for a, b in runs[limit:])
     return ", ".join(text) + (f" and {rest} more" if rest else "")
-
-
-def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
-    """A cheap structural check of a PNG without decoding it: signature, IHDR size, IEND at the end.
-
-    Catches the files that are not PNGs, truncated ones and ones of the wrong size
-    at load; damage inside the compressed data is only seen when the frame is decoded.
-    """
-    try:
-        with open(path, "rb") as f:
-            head = f.read(24)
-            size = os.fstat(f.fileno()).st_size
-            f.seek(max(0, size - 64))
-            tail = f.read()
-    except FileNotFoundError:
-        raise CaptureError(path, f"missing {what}") from None
-    except OSError as e:
-        raise CaptureError(path, f"cannot read the {what} ({e.strerror or e})") from None
-    if size == 0:
-        raise CaptureError(path, f"empty file (the {what} has 0 bytes)")
-    if head[:8] != _PNG_SIGNATURE:
-        raise CaptureError(path, f"not a PNG file (the {what} does not start with the PNG signature)")
-    if len(head) < 24 or head[12:16] != b"IHDR":
-        raise CaptureError(path, f"truncated or corrupt PNG (the {what} has no IHDR header, {size} bytes)")
-    w, h = struct.unpack(">II", head[16:24])
-    if (w, h) != expect:
-        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
-    if _PNG_IEND not in tail:
-        raise CaptureError(path, f"truncated PNG (the {what} ends before its IEND chunk, after {size} bytes)")
-
-
-def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
-    """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked."""
-    try:
-        with Image.open(path) as im:
-            im.load()
-            mode = im.mode
-            if mode in ("L", "RGB"):
-                arr = np.asarray(im)
-            elif mode.startswith("I;16") or mode == "I":
-                arr = np.asarray(im).astype(np.float32) / 65535.0
-            elif mode in ("1", "LA", "La"):
-                arr = np.asarray(im.convert("L"))
-            else:
-                arr = np.asarray(im.convert("RGB"))
-    except FileNotFoundError:
-        raise CaptureError(path, f"missing {what}") from None
-    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...
-        raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
-    if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
-        arr = arr.copy()
-    h, w = arr.shape[:2]
-    if (w, h) != expect:
-        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
-    return arr
 
 
 def _fill_image(out: torch.Tensor, arr: np.ndarray) -> torch.Tensor:
@@ -230,14 +173,6 @@ def _blank(arr: np.ndarray, dark: float, flat: float) -> bool:
     return hi <= dark or hi - lo <= flat
 
 
-def _av_problem(e: Exception) -> str:
-    """A PyAV error in a few words, without the path that the message names already."""
-    strerror = getattr(e, "strerror", None)
-    if strerror:
-        return f"{strerror}; not a video, or a truncated or damaged one"
-    return f"{type(e).__name__}: {e}"
-
-
 def _background_priority() -> None:
     """Lower this decoding thread's scheduling priority (Linux, where niceness is per thread).
 
@@ -275,191 +210,6 @@ class _ImageSource:
 
     def close(self) -> None:
         pass
-
-
-class _VideoSource:
-    """One video, addressed by frame slot: slot ``i`` is the frame shown at ``i`` frame periods after the first.
-
-    At load the packets are read without decoding (cheap) to get every frame's
-    timestamp; the frame period is their median spacing, so a dropped frame (a
-    jump of two periods or more) leaves an empty slot instead of shifting the
-    rest of the video out of step. Frames are then decoded in order with one open
-    container, seeking (to the keyframe before, then decoding forward) only for
-    random access.
-    """
-
-    SKIP = 48  # decode forward through at most this many frames instead of seeking
-
-    def __init__(self, path: Path, size: tuple[int, int], name: str) -> None:
-        self.path, self.size, self.name = path, size, name
-        self._container = None
-        self._decoder = None
-        self._stream = None
-        self._next: int | None = 0  # decode index of the frame the decoder yields next (None: unknown after a seek)
-        self._last: tuple[int, np.ndarray] | None = None
-        self.damaged: str | None = None  # the demuxer stopped early: why
-        self._scan()
-
-    @staticmethod
-    def _av():
-        import av
-
-        return av
-
-    def _scan(self) -> None:
-        av = self._av()
-        pts: list[int | None] = []
-        try:
-            with av.open(str(self.path)) as c:
-                if not c.streams.video:
-                    raise CaptureError(self.path, "no video stream")
-                s = c.streams.video[0]
-                w, h = s.codec_context.width, s.codec_context.height
-                if (w, h) != self.size and w and h:
-                    raise CaptureError(
-                        self.path, f"video is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}"
-                    )
-                tb = s.time_base
-                try:
-                    for p in c.demux(s):
-                        if p.size and not getattr(p, "is_discard", False):
-                            pts.append(p.pts)
-                except Exception as e:  # a damaged file: keep the packets before the damage
-                    self.damaged = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
-        except CaptureError:
-            raise
-        except Exception as e:
-            raise CaptureError(self.path, f"cannot read the video ({_av_problem(e)})") from None
-        if not pts:
-            raise CaptureError(self.path, "the video has no frames" + (f" ({self.damaged})" if self.damaged else ""))
-        n = len(pts)
-        self.fps: float | None = None
-        if any(p is None for p in pts) or len(set(pts)) != n:
-            # no usable timestamps: frames in decoding order, no gap detection, no seeking
-            self._pts: list[int] | None = None
-            self._k_of_pts: dict[int, int] = {}
-            slots = np.arange(n)
-        else:
-            order = sorted(pts)
-            self._pts = order
-            self._k_of_pts = {p: k for k, p in enumerate(order)}
-            d = np.diff(np.asarray(order, dtype=np.int64))
-            period = float(np.median(d)) if len(d) else 1.0
-            if tb and period > 0:
-                self.fps = float(1.0 / (period * tb))
-            slots = np.rint((np.asarray(order, dtype=np.float64) - order[0]) / period).astype(np.int64) if len(d) else np.zeros(1, np.int64)
-            for k in range(1, n):  # jitter never puts two frames in one slot
-                if slots[k] <= slots[k - 1]:
-                    slots[k] = slots[k - 1] + 1
-        self.n_decodable = n
-        self._frame_of_slot = np.full(int(slots[-1]) + 1, -1, dtype=np.int64)
-        self._frame_of_slot[slots] = np.arange(n)
-
-    def pad(self, n_slots: int) -> None:
-        """Extend to ``n_slots`` slots, the ones past the end empty (a video shorter than the others)."""
-        if n_slots > len(self._frame_of_slot):
-            self._frame_of_slot = np.concatenate([self._frame_of_slot, np.full(n_slots - len(self._frame_of_slot), -1, np.int64)])
-
-    @property
-    def n_slots(self) -> int:
-        return len(self._frame_of_slot)
-
-    def __len__(self) -> int:
-        return self.n_slots
-
-    def has(self, i: int) -> bool:
-        return i < self.n_slots and self._frame_of_slot[i] >= 0
-
-    def gaps(self) -> list[int]:
-        """Empty slots before the last frame (dropped frames)."""
-        last = int(np.nonzero(self._frame_of_slot >= 0)[0][-1])
-        return np.nonzero(self._frame_of_slot[:last] < 0)[0].tolist()
-
-    def _open(self) -> None:
-        self.close()
-        av = self._av()
-        try:
-            self._container = av.open(str(self.path))
-            self._stream = self._container.streams.video[0]
-            self._stream.thread_type = "AUTO"
-        except Exception as e:
-            raise CaptureError(self.path, f"cannot open the video ({_av_problem(e)})") from None
-        self._decoder = self._container.decode(self._stream)
-        self._next = 0
-
-    def _decode(self, want: int) -> tuple[int, object]:
-        """The next decoded frame and its decode index."""
-        try:
-            frame = next(self._decoder)
-        except StopIteration:
-            raise CaptureError(self.path, f"the video ends before frame {want} of {self.n_decodable}") from None
-        except Exception as e:
-            raise CaptureError(self.path, f"cannot decode frame {want} ({type(e).__name__}: {e})") from None
-        k = self._k_of_pts.get(frame.pts) if self._pts is not None and frame.pts is not None else None
-        if k is None:
-            if self._next is None:
-                raise CaptureError(self.path, f"cannot place a decoded frame (timestamp {frame.pts}) after seeking")
-            k = self._next
-        self._next = k + 1
-        return k, frame
-
-    def _seek(self, k: int) -> None:
-        """Position the decoder at or before decode index ``k`` (at the keyframe before it)."""
-        if self._pts is None or k == 0:
-            self._open()
-            return
-        try:
-            self._container.seek(self._pts[k], stream=self._stream, backward=True, any_frame=False)
-            self._decoder = self._container.decode(self._stream)
-            self._next = None
-        except Exception:
-            self._open()
-
-    def _convert(self, frame, k: int) -> np.ndarray:
-        arr = frame.to_ndarray(format="rgb24")
-        h, w = arr.shape[:2]
-        if (w, h) != self.size:
-            raise CaptureError(self.path, f"frame {k} is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}")
-        return arr
-
-    def read(self, i: int) -> np.ndarray | None:
-        """The frame of slot ``i`` (rgb24), None for an empty slot."""
-        if not self.has(i):
-            return None
-        k = int(self._frame_of_slot[i])
-        if self._last is not None and self._last[0] == k:
-            return self._last[1]
-        try:
-            if self._container is None:
-                self._open()
-            if self._next is None or k < self._next or k - self._next > self.SKIP:
-                self._seek(k)
-            from_start = self._next == 0
-            while True:
-                kk, frame = self._decode(k)
-                if kk == k:
-                    break
-                if kk > k:
-                    if from_start:  # decoding in order went past it: the decoder dropped it
-                        raise CaptureError(self.path, f"frame {k} does not decode (the decoder skipped it)")
-                    self._open()  # the seek landed past it: decode from the start
-                    from_start = True
-        except BaseException:
-            self.close()  # a decoder that failed is not trusted: the next read reopens the file
-            raise
-        arr = self._convert(frame, k)
-        self._last = (k, arr)
-        return arr
-
-    def close(self) -> None:
-        if self._container is not None:
-            try:
-                self._container.close()
-            except Exception:
-                pass
-        self._container = self._decoder = self._stream = None
-        self._next = 0
-        self._last = None
 
 
 # ----------------------------------------------------------------------------- reading
@@ -916,134 +666,3 @@ class Capture:
 def load_capture(path: str | os.PathLike, validate_images: bool = True) -> Capture:
     """Open and check a capture folder (see :class:`Capture`); problems are :class:`CaptureError`."""
     return Capture(path, validate_images=validate_images)
-
-
-# ----------------------------------------------------------------------------- writing
-def _save_png(path: Path, arr: np.ndarray) -> None:
-    atomic_write(path, lambda f: Image.fromarray(arr).save(f, format="PNG", compress_level=1), sync=False)
-
-
-class CaptureWriter:
-    """Write a capture folder: ``images/<cam>/%06d.png``, ``masks/``, ``background/``, ``ground_truth.trc``.
-
-    PNGs are encoded in a small thread pool (``compress_level=1``), so
-    :meth:`write_frame` returns quickly; :meth:`close` waits for them and writes
-    ``calibration.toml`` and ``scene.toml``. Usable as a context manager.
-    """
-
-    def __init__(
-        self,
-        root: str | os.PathLike,
-        calibrations: Sequence[CameraCalibration],
-        scene: Scene | None = None,
-        workers: int | None = None,
-        calibration_metadata: dict | None = None,
-    ) -> None:
-        self.root = Path(root)
-        self.calibrations = list(calibrations)
-        if not self.calibrations:
-            raise ValueError("CaptureWriter needs at least one camera")
-        names = [c.name for c in self.calibrations]
-        if len(set(names)) != len(names):
-            raise ValueError(f"camera names must be unique, got {names}")
-        self.scene = scene if scene is not None else Scene()
-        self.calibration_metadata = calibration_metadata
-        self.root.mkdir(parents=True, exist_ok=True)
-        workers = workers or max(1, min(8, os.cpu_count() or 1))
-        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="capture-writer")
-        self._max_pending = 4 * workers + len(self.calibrations)
-        self._pending: deque[Future] = deque()
-        self._dirs: set[Path] = set()
-        self._frames: set[int] = set()
-        self._mask_frames: set[int] = set()
-        self._closed = False
-
-    def _views(self, images, what: str, grey_only: bool) -> list[np.ndarray]:
-        if isinstance(images, torch.Tensor):
-            images = images.detach().cpu().numpy()
-        views = list(images) if not isinstance(images, np.ndarray) else [images[v] for v in range(images.shape[0])]
-        if len(views) != len(self.calibrations):
-            raise ValueError(f"{what}: expected {len(self.calibrations)} cameras, got {len(views)}")
-        out = []
-        for c, a in zip(self.calibrations, views):
-            a = np.asarray(a)
-            if a.dtype == np.bool_:
-                a = a.astype(np.uint8) * 255
-            if a.dtype != np.uint8:
-                raise ValueError(f"{what} of camera {c.name!r} must be uint8, got {a.dtype}")
-            ok = a.ndim == 2 or (not grey_only and a.ndim == 3 and a.shape[2] == 3)
-            if not ok:
-                raise ValueError(f"{what} of camera {c.name!r} must be (H, W){'' if grey_only else ' or (H, W, 3)'}, got {a.shape}")
-            if (a.shape[1], a.shape[0]) != (c.width, c.height):
-                raise ValueError(f"{what} of camera {c.name!r} is {a.shape[1]}x{a.shape[0]}, calibration says {c.width}x{c.height}")
-            out.append(np.array(a, copy=True, order="C"))
-        return out
-
-    def _enqueue(self, path: Path, arr: np.ndarray) -> None:
-        if self._closed:
-            raise RuntimeError("CaptureWriter is closed")
-        if path.parent not in self._dirs:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._dirs.add(path.parent)
-        self._pending.append(self._pool.submit(_save_png, path, arr))
-        while self._pending and (len(self._pending) > self._max_pending or self._pending[0].done()):
-            self._pending.popleft().result()
-
-    def write_frame(self, i: int, images, masks=None) -> None:
-        """Frame ``i`` of every camera: ``images (V, H, W)`` or ``(V, H, W, 3)`` uint8, ``masks (V, H, W)`` uint8 0/255."""
-        i = int(i)
-        if i < 0:
-            raise ValueError(f"frame index must be >= 0, got {i}")
-        views = self._views(images, "images", grey_only=False)
-        mviews = self._views(masks, "masks", grey_only=True) if masks is not None else None
-        for c, a in zip(self.calibrations, views):
-            self._enqueue(self.root / "images" / c.name / f"{i:06d}.png", a)
-        self._frames.add(i)
-        if mviews is not None:
-            for c, a in zip(self.calibrations, mviews):
-                self._enqueue(self.root / "masks" / c.name / f"{i:06d}.png", a)
-            self._mask_frames.add(i)
-
-    def write_background(self, images) -> None:
-        """The empty scene of every camera: ``(V, H, W)`` or ``(V, H, W, 3)`` uint8."""
-        for c, a in zip(self.calibrations, self._views(images, "background", grey_only=False)):
-            self._enqueue(self.root / "background" / f"{c.name}.png", a)
-
-    def write_ground_truth(self, trc: Trc) -> None:
-        write_trc(self.root / "ground_truth.trc", trc)
-
-    def flush(self) -> None:
-        """Wait for the PNGs written so far."""
-        while self._pending:
-            self._pending.popleft().result()
-
-    def close(self) -> None:
-        """Finish the PNGs, write ``calibration.toml`` and ``scene.toml``, check the frames are contiguous."""
-        if self._closed:
-            return
-        try:
-            self.flush()
-        finally:
-            self._closed = True
-            self._pool.shutdown(wait=True)
-        write_calibration(self.root / "calibration.toml", self.calibrations, self.calibration_metadata)
-        write_scene(self.root / "scene.toml", self.scene)
-        n = len(self._frames)
-        if self._frames and max(self._frames) != n - 1:
-            missing = next(k for k in range(n + 1) if k not in self._frames)
-            raise CaptureError(self.root / "images", f"frames written are not contiguous from 0: frame {missing} is missing")
-        if self._mask_frames and self._mask_frames != self._frames:
-            missing = sorted(self._frames ^ self._mask_frames)[0]
-            raise CaptureError(self.root / "masks", f"masks were written for some frames only: frame {missing} differs")
-
-    def __enter__(self) -> "CaptureWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            try:
-                self.close()
-            except Exception:
-                pass

@@ -1,0 +1,74 @@
+"""PNG files of a capture folder: a cheap structural check at load (:func:`_check_png`)
+and decoding to numpy with the size checked (:func:`_read_image`).
+
+Both raise a :class:`~mocap_torch.errors.CaptureError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from ..errors import CaptureError
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
+
+
+def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
+    """A cheap structural check of a PNG without decoding it: signature, IHDR size, IEND at the end.
+
+    Catches the files that are not PNGs, truncated ones and ones of the wrong size
+    at load; damage inside the compressed data is only seen when the frame is decoded.
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+            size = os.fstat(f.fileno()).st_size
+            f.seek(max(0, size - 64))
+            tail = f.read()
+    except FileNotFoundError:
+        raise CaptureError(path, f"missing {what}") from None
+    except OSError as e:
+        raise CaptureError(path, f"cannot read the {what} ({e.strerror or e})") from None
+    if size == 0:
+        raise CaptureError(path, f"empty file (the {what} has 0 bytes)")
+    if head[:8] != _PNG_SIGNATURE:
+        raise CaptureError(path, f"not a PNG file (the {what} does not start with the PNG signature)")
+    if len(head) < 24 or head[12:16] != b"IHDR":
+        raise CaptureError(path, f"truncated or corrupt PNG (the {what} has no IHDR header, {size} bytes)")
+    w, h = struct.unpack(">II", head[16:24])
+    if (w, h) != expect:
+        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
+    if _PNG_IEND not in tail:
+        raise CaptureError(path, f"truncated PNG (the {what} ends before its IEND chunk, after {size} bytes)")
+
+
+def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
+    """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked."""
+    try:
+        with Image.open(path) as im:
+            im.load()
+            mode = im.mode
+            if mode in ("L", "RGB"):
+                arr = np.asarray(im)
+            elif mode.startswith("I;16") or mode == "I":
+                arr = np.asarray(im).astype(np.float32) / 65535.0
+            elif mode in ("1", "LA", "La"):
+                arr = np.asarray(im.convert("L"))
+            else:
+                arr = np.asarray(im.convert("RGB"))
+    except FileNotFoundError:
+        raise CaptureError(path, f"missing {what}") from None
+    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...
+        raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
+    if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
+        arr = arr.copy()
+    h, w = arr.shape[:2]
+    if (w, h) != expect:
+        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
+    return arr
