@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import datetime as _dt
+import io
 import math
 import os
 import re
 import tempfile
 from pathlib import Path
-from typing import IO, Any, Callable, Iterator, Mapping
+from typing import IO, Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 
@@ -25,6 +27,7 @@ __all__ = [
     "atomic_write",
     "atomic_write_bytes",
     "atomic_write_text",
+    "atomic_write_csv",
     "toml_dumps",
     "load_toml",
     "read_bytes",
@@ -114,6 +117,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_csv(path: str | os.PathLike, rows: Iterable[Iterable[Any]]) -> None:
+    """``rows`` (the header first) as CSV, ``csv.writer``'s default dialect, through :func:`atomic_write_text`."""
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(rows)
+    atomic_write_text(path, buf.getvalue())
 
 
 def check_finite(path, data: Any, where: str = "") -> None:

@@ -29,13 +29,14 @@ many jobs it launches, how many are missing.
 The package: :mod:`.paper` (the published numbers, the tables' layout), :mod:`.jobs`
 (job folders read and grouped, statistics over seeds), :mod:`.tables` (one builder per
 table), :mod:`.plots`, :mod:`.cli` (``main``); :func:`build_report` puts them together.
+Every file is written atomically (a temporary file renamed into place).
 """
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
+from ..capture._io import atomic_write_csv, atomic_write_text
 from .cli import main
 from .jobs import Job, _Groups, find_jobs
 from .paper import PAPER
@@ -43,13 +44,6 @@ from .plots import scene_plots
 from .tables import CSV_HEADERS, configurations_table, cost_table, jobs_table, preamble, recovery_table, table1, table2, table3
 
 __all__ = ["PAPER", "Job", "find_jobs", "build_report", "main"]
-
-
-def _write_csv(path: Path, header, rows) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
 
 
 def build_report(roots, out: str | Path, plots: bool = True) -> dict:
@@ -80,8 +74,8 @@ def build_report(roots, out: str | Path, plots: bool = True) -> dict:
         md += part.md
         rows[name] += part.rows
 
-    (out / "report.md").write_text("\n".join(md))
+    atomic_write_text(out / "report.md", "\n".join(md))
     for name, header in CSV_HEADERS.items():
-        _write_csv(out / name, header, rows[name])
+        atomic_write_csv(out / name, [header, *rows[name]])
     bad = [j for j in jobs if not j.complete]
     return {"jobs": len(jobs), "complete": len(G.jobs), "incomplete": [(j.name, j.problem) for j in bad], "scenes": G.scenes, "out": str(out)}

@@ -1,6 +1,6 @@
 """The report's plots, per scene: bar charts of Tables I and II and of the cost (:func:`error_bars`,
 ``errors_<scene>.png``), and the 3D error over time with the occlusions shaded
-(:func:`error_over_time`, ``error_over_time_<scene>.png``)."""
+(:func:`error_over_time`, ``error_over_time_<scene>.png``); each PNG is written atomically."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..capture._io import atomic_write
 from .jobs import Job, _Groups, _stat
 from .paper import ALL_SCORES, DIFFUSIONS, PAPER, SCORE_ROWS
 
@@ -52,10 +53,10 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> None:
-    """``fig`` as a PNG at ``path``, then closed."""
+    """``fig`` as a PNG at ``path`` (through a temporary file and a rename), then closed."""
     import matplotlib.pyplot as plt
 
-    fig.savefig(path, dpi=100)
+    atomic_write(path, lambda f: fig.savefig(f, dpi=100, format="png"))
     plt.close(fig)
 
 
