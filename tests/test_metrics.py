@@ -1,0 +1,95 @@
+"""metrics.recovery_times on hand-made Pelvis error series with known answers.
+
+The contract (the docstrings of ``mocap_torch.metrics``): for each occlusion interval
+``[start, end)``, the seconds from ``end`` until the error stays under ``threshold`` for
+``hold`` consecutive frames; ``None`` if that never happens.
+"""
+
+import numpy as np
+import pytest
+
+from mocap_torch.capture import Occlusion
+from mocap_torch.metrics import recovery_times
+
+HIGH, LOW = 30.0, 2.0  # cm: lost, tracked (threshold 10)
+
+
+def series(n, low_runs=()):
+    """``n`` frames of error HIGH, LOW on each ``[a, b)`` of ``low_runs``."""
+    e = np.full(n, HIGH)
+    for a, b in low_runs:
+        e[a:b] = LOW
+    return e
+
+
+def test_one_interval():
+    e = series(40, [(0, 10), (23, 40)])  # lost from 10, tracked again from frame 23
+    assert recovery_times(e, [(10, 20)], fps=10.0) == [pytest.approx(0.3)]  # (23 - 20) / 10
+
+
+def test_several_intervals_each_from_its_own_end():
+    e = series(60, [(0, 5), (12, 30), (45, 60)])
+    got = recovery_times(e, [(5, 10), (30, 40)], fps=10.0)
+    assert got == [pytest.approx(0.2), pytest.approx(0.5)]  # 12 - 10, 45 - 40
+
+
+def test_occlusion_objects_and_tuples_alike():
+    e = series(40, [(23, 40)])
+    assert recovery_times(e, [Occlusion(10, 20)], fps=10.0) == recovery_times(e, [(10, 20)], fps=10.0)
+
+
+def test_never_recovering_is_none():
+    e = series(50, [(0, 10)])
+    assert recovery_times(e, [(10, 20)], fps=30.0) == [None]
+
+
+def test_no_occlusion_no_recovery_times():
+    assert recovery_times(series(20, [(0, 20)]), [], fps=30.0) == []
+
+
+def test_a_dip_shorter_than_hold_does_not_count():
+    # under the threshold for 4 frames (21-24), lost again, then for good from 30
+    e = series(50, [(21, 25), (30, 50)])
+    assert recovery_times(e, [(10, 20)], fps=10.0, hold=5) == [pytest.approx(1.0)]  # 30 - 20
+    assert recovery_times(e, [(10, 20)], fps=10.0, hold=4) == [pytest.approx(0.1)]  # the dip is long enough now
+    assert recovery_times(e, [(10, 20)], fps=10.0, hold=1) == [pytest.approx(0.1)]
+
+
+def test_under_means_strictly_under_and_unknown_is_not_under():
+    e = series(40, [(25, 40)])
+    e[20:25] = 10.0  # at the threshold: not under it
+    assert recovery_times(e, [(10, 20)], fps=10.0) == [pytest.approx(0.5)]
+    e[20:25] = LOW
+    e[22] = np.nan  # an unknown error breaks the run
+    assert recovery_times(e, [(10, 20)], fps=10.0) == [pytest.approx(0.3)]  # from 23
+
+
+def test_recovery_exactly_at_the_interval_end_is_zero():
+    e = series(40, [(20, 40)])  # the first frame after [10, 20) is already tracked
+    assert recovery_times(e, [(10, 20)], fps=30.0) == [0.0]
+    # tracked during the occlusion too: still counted from its end, not before
+    assert recovery_times(series(40, [(0, 40)]), [(10, 20)], fps=30.0) == [0.0]
+
+
+def test_an_interval_at_the_end_of_the_series():
+    e = series(30, [(0, 10)])
+    assert recovery_times(e, [(10, 30)], fps=30.0) == [None]  # nothing after it
+    e = series(30, [(27, 30)])
+    assert recovery_times(e, [(10, 27)], fps=30.0, hold=5) == [None]  # 3 frames left: too few to hold 5
+    e = series(30, [(25, 30)])
+    assert recovery_times(e, [(10, 25)], fps=30.0, hold=5) == [0.0]  # exactly 5 frames left, all tracked
+
+
+def test_fps_scales_frames_to_seconds():
+    e = series(60, [(26, 60)])  # 6 frames after the end of [10, 20)
+    assert recovery_times(e, [(10, 20)], fps=30.0) == [pytest.approx(0.2)]
+    assert recovery_times(e, [(10, 20)], fps=60.0) == [pytest.approx(0.1)]
+    assert recovery_times(e, [(10, 20)], fps=1.0) == [pytest.approx(6.0)]
+
+
+def test_threshold_is_a_parameter():
+    e = np.full(40, 15.0)
+    e[25:] = 8.0
+    assert recovery_times(e, [(10, 20)], fps=10.0, threshold=20.0) == [0.0]
+    assert recovery_times(e, [(10, 20)], fps=10.0) == [pytest.approx(0.5)]
+    assert recovery_times(e, [(10, 20)], fps=10.0, threshold=5.0) == [None]
