@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from scipy.ndimage import distance_transform_edt
 
 from mocap_torch.cameras import Cameras
+from mocap_torch.capture import load_capture
 from mocap_torch.observe import (
     DISTANCE_METHODS,
     BackgroundSubtraction,
@@ -315,18 +316,8 @@ def test_resize_masks_thresholds_area():
 # ----------------------------------------------------------------------------- real data
 @functools.lru_cache(maxsize=1)
 def _load_sequence_b(i=0):
-    try:
-        from mocap_torch.capture import load_capture
-
-        cap = load_capture(SEQ_B)
-        return cap.frame(i, mode="grey"), cap.mask(i)
-    except ImportError:
-        from PIL import Image
-
-        cams = sorted(p.name for p in (SEQ_B / "images").iterdir())
-        rd = lambda p: torch.from_numpy(np.asarray(Image.open(p).convert("L")).copy()).float()[None] / 255  # noqa: E731
-        return (torch.stack([rd(SEQ_B / "images" / c / f"{i:06d}.png") for c in cams]),
-                torch.stack([rd(SEQ_B / "masks" / c / f"{i:06d}.png") for c in cams]))
+    cap = load_capture(SEQ_B)
+    return cap.frame(i, mode="grey"), cap.mask(i)
 
 
 @pytest.mark.skipif(not SEQ_B.is_dir(), reason="shared data folder absent")

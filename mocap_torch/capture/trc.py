@@ -107,14 +107,6 @@ def _fields(line: str) -> list[str]:
     return line.split()
 
 
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
-
-
 def read_trc(path: str | os.PathLike, to_metres: bool = True) -> Trc:
     """Read a ``.trc`` file.
 
