@@ -2,7 +2,7 @@
 
 from .overlay import VideoWriter, write_overlay
 from .plots import plot_errors
-from .tables import write_csv, write_errors, write_json, write_states
+from .tables import write_errors, write_json, write_states
 from .writer import RunWriter, write_background
 
-__all__ = ["RunWriter", "write_background", "VideoWriter", "write_overlay", "plot_errors", "write_csv", "write_errors", "write_json", "write_states"]
+__all__ = ["RunWriter", "write_background", "VideoWriter", "write_overlay", "plot_errors", "write_errors", "write_json", "write_states"]

@@ -5,24 +5,15 @@ Every file is written atomically (a temporary file, then a rename).
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from pathlib import Path
 from typing import Sequence
 
-from ..capture._io import atomic_write_text
+from ..capture._io import atomic_write_csv, atomic_write_text
 
-__all__ = ["write_csv", "write_json", "write_states", "write_errors", "STATES_HEADER"]
+__all__ = ["write_json", "write_states", "write_errors", "STATES_HEADER"]
 
 STATES_HEADER = ("fit", "ess", "cameras_seeing", "reinitialised", "turned", "cameras_skipped", "flag")
-
-
-def write_csv(path: str | Path, rows) -> None:
-    """Write ``rows`` (header first) as CSV, atomically."""
-    buf = io.StringIO(newline="")
-    csv.writer(buf).writerows(rows)
-    atomic_write_text(path, buf.getvalue())
 
 
 def write_json(path: str | Path, data) -> None:
@@ -38,7 +29,7 @@ def write_states(path: str | Path, dof_names: Sequence[str], frames, fps: float)
          f.seen, int(f.reinitialised), int(f.turned), "+".join(f.cameras_skipped), f.flag]
         for f in frames
     ]  # fmt: skip
-    write_csv(path, [header, *rows])
+    atomic_write_csv(path, [header, *rows])
 
 
 def write_errors(path: str | Path, per_frame: dict, start: int) -> None:
@@ -50,4 +41,4 @@ def write_errors(path: str | Path, per_frame: dict, start: int) -> None:
         [start + i, *(f"{per_frame['joints_cm'][n][i]:.3f}" for n in names), *(f"{per_frame['pixels'][n][i]:.3f}" for n in names)]
         for i in range(F)
     ]
-    write_csv(path, [header, *rows])
+    atomic_write_csv(path, [header, *rows])
