@@ -198,8 +198,12 @@ def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
 
 
 def _fit(likelihood: Likelihood, pose: torch.Tensor, maps: FrameMaps, min_area: float = 20.0) -> float:
-    """Intersection over union of the pose ``(D,)`` and the silhouettes, averaged over the cameras that see the subject."""
-    p = likelihood.pixel(pose[None], maps, iou=True, union=False, occluders=False)[0]
+    """Intersection over union of the pose ``(D,)`` and the silhouettes, averaged over the cameras that see the subject.
+
+    The same overlap as the weights' P (the union of the parts, points behind
+    known obstacles left out, as the likelihood's settings say).
+    """
+    p = likelihood.pixel(pose[None], maps, iou=True)[0]
     ok = _seen(maps, min_area)
     return float(p[ok].mean()) if bool(ok.any()) else 0.0
 
