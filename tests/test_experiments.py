@@ -87,8 +87,11 @@ def test_every_experiment_composes_and_every_job_validates(name):
     text = (CONF / "experiment" / f"{name}.yaml").read_text()
     assert text.startswith("# @package _global_"), "an experiment is a set of global overrides"
     raw = yaml.safe_load(text)
-    # overrides only: group overrides in the defaults list, and keys the schema (or hydra) knows
-    assert all(isinstance(d, dict) and all(k.startswith("override /") for k in d) for d in raw.get("defaults", []))
+    # overrides only: the shared sweep settings (conf/sweep.yaml), group overrides in the defaults list,
+    # and keys the schema (or hydra) knows
+    defaults = raw.get("defaults", [])
+    assert defaults[0] == "/sweep", "every experiment takes the shared sweep settings"
+    assert all(isinstance(d, dict) and all(k.startswith("override /") for k in d) for d in defaults[1:])
     assert set(raw) - {"defaults", "hydra"} <= set(TrackConfig.__dataclass_fields__)
     cfg = _compose([f"experiment={name}"], hydra=True)
     validate(cfg)

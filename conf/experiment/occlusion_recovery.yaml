@@ -6,6 +6,7 @@
 #   mocap-track experiment=occlusion_recovery
 #   mocap-report outputs/sweeps/occlusion_recovery
 defaults:
+  - /sweep
   - override /capture: synthetic
   - override /body: paper8
   - override /scores: PCO
@@ -15,19 +16,10 @@ capture:
   preset: occlusion
 
 hydra:
-  mode: MULTIRUN
   sweep:
     dir: outputs/sweeps/occlusion_recovery
     subdir: ${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        exclude_keys: [experiment, resume, device.threads, output.progress, output.plots, output.overlay_every, hydra.launcher.n_jobs]
   sweeper:
     params:
       diffusion: adaptive,static
       seed: 0,1,2
-
-output:
-  overlay_every: 0
-  progress: false

@@ -6,26 +6,18 @@
 #   mocap-report outputs/sweeps/paper_ablation                  # the tables
 # A rerun resumes: jobs whose folder holds complete results of the same config are skipped.
 defaults:
+  - /sweep
   - override /capture: default
   - override /body: paper8
   - override /scores: PCO
   - override /diffusion: adaptive
 
 hydra:
-  mode: MULTIRUN
   sweep:
     dir: outputs/sweeps/paper_ablation
     subdir: ${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        exclude_keys: [experiment, resume, device.threads, output.progress, output.plots, output.overlay_every, hydra.launcher.n_jobs]
   sweeper:
     params:
       scores: PCO,PC,PO
       diffusion: adaptive,static
       seed: 0,1,2
-
-output:
-  overlay_every: 0
-  progress: false
