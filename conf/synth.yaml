@@ -43,6 +43,11 @@ body:              # the drawn subject (and the procedural walker's skeleton)
   shoulder_scale: 1.0
   hip_scale: 1.0
   head_scale: 1.0
+  thigh_scale: 1.0      # per-bone length factors: the walk and a BVH alike (BVH: each bone keeps its
+  shin_scale: 1.0       #   per-frame direction, its length is scaled; hip_scale and shoulder_scale
+  torso_scale: 1.0      #   scale the widths, leg_scale and arm_scale multiply in); all 1.0: the
+  upper_arm_scale: 1.0  #   file's own skeleton
+  forearm_scale: 1.0
   shirt: [200.0, 60.0, 50.0]
   shirt_stripes: [235.0, 225.0, 200.0]
   stripe_period: 0.07
@@ -70,6 +75,7 @@ motion:            # a BVH file instead of the procedural walk
   position: null
   yaw: null        # degrees about +z; null: the walk's main direction along +x
   head_length: 0.16
+  height: null     # metres: scale a BVH subject to this height (scene.toml's); null: the file's own size
 
 render:
   ambient: 0.6

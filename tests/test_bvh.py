@@ -151,3 +151,100 @@ def test_cmu_yaw_and_position(cmu):
     assert m.n_frames == 60
     xy = m.joint("Pelvis")[:, :2]
     np.testing.assert_allclose(0.5 * (xy.min(0) + xy.max(0)), [3.0, 2.5], atol=1e-6)
+
+
+# --------------------------------------------------------------------------- retargeting
+def _angle(m, a, b, c):
+    """Per-frame angle (degrees) at joint b between b->a and b->c."""
+    u, v = m.joint(a) - m.joint(b), m.joint(c) - m.joint(b)
+    cos = (u * v).sum(1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _lengths(m):
+    from mocap_torch.synth.retarget import segment_lengths
+
+    return segment_lengths(m.names, m.joints)
+
+
+def test_retarget_bone_lengths_height_and_angles(cmu):
+    """Thigh x1.1, shin x0.9, forearm x1.08, hips x0.9: those bones and nothing else change (to 0.1 mm);
+    every joint angle is the file's (to 0.01 degree); motion.height scales the whole figure to 1.6 m (to 1 mm)."""
+    from mocap_torch.synth.retarget import Proportions
+
+    path, m0 = cmu
+    p = Proportions(thigh=1.1, shin=0.9, forearm=1.08, hip_width=0.9)
+    m1 = bvh_motion(path, units=CMU_UNITS, fps=30.0, proportions=p)
+    l0, l1 = _lengths(m0), _lengths(m1)
+    want = dict(l0, thigh=1.1 * l0["thigh"], shin=0.9 * l0["shin"], forearm=1.08 * l0["forearm"], hip_width=0.9 * l0["hip_width"])
+    for seg, v in want.items():
+        assert l1[seg] == pytest.approx(v, abs=1e-4), seg
+    m2 = bvh_motion(path, units=CMU_UNITS, fps=30.0, proportions=p, height=1.6)
+    assert m2.height == pytest.approx(1.6, abs=1e-3)
+    l2 = _lengths(m2)
+    k = (1.6 - 0.03) / (m1.height - 0.03)  # the uniform factor about the foot clearance
+    for seg, v in l1.items():
+        assert l2[seg] == pytest.approx(k * v, rel=1e-6), seg
+    assert l2["thigh"] / l2["shin"] == pytest.approx(1.1 / 0.9 * l0["thigh"] / l0["shin"], rel=1e-6)
+    for side in "LR":
+        for a, b, c in (("Hip", "Knee", "Ankle"), ("Knee", "Ankle", "Toe"), ("Shoulder", "Elbow", "Wrist")):
+            ang0 = _angle(m0, side + a, side + b, side + c)
+            assert np.abs(_angle(m1, side + a, side + b, side + c) - ang0).max() < 0.01
+            assert np.abs(_angle(m2, side + a, side + b, side + c) - ang0).max() < 0.01
+        # the thigh's direction against the torso's (the hip's flexion) is kept too
+        def hip(m):
+            u, v = m.joint("Neck") - m.joint("Pelvis"), m.joint(side + "Knee") - m.joint(side + "Hip")
+            return np.degrees(np.arccos((u * v).sum(1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))))
+
+        assert np.abs(hip(m2) - hip(m0)).max() < 0.01
+    # definitions of the spec joints still hold, feet still on the floor
+    np.testing.assert_allclose(m2.joint("Pelvis"), 0.5 * (m2.joint("LHip") + m2.joint("RHip")), atol=1e-9)
+    np.testing.assert_allclose(m2.joint("Neck"), 0.5 * (m2.joint("LShoulder") + m2.joint("RShoulder")), atol=1e-9)
+    low = np.minimum(m2.joint("LToe")[:, 2], m2.joint("RToe")[:, 2])
+    assert abs(np.median(low) - 0.03) < 1e-6
+
+
+def test_retarget_identity_is_the_file(cmu):
+    from mocap_torch.synth.retarget import Proportions
+
+    path, m0 = cmu
+    m1 = bvh_motion(path, units=CMU_UNITS, fps=30.0, proportions=Proportions())
+    assert np.array_equal(m0.joints, m1.joints) and m0.height == m1.height
+
+
+def test_retarget_strides_follow_the_legs(cmu):
+    """Longer legs: the pelvis's path is stretched by the leg ratio, so the stance foot does not slide more."""
+    from mocap_torch.synth.retarget import Proportions
+
+    path, m0 = cmu
+    m1 = bvh_motion(path, units=CMU_UNITS, fps=30.0, proportions=Proportions(thigh=1.1, shin=1.1))
+    ext0 = np.ptp(m0.joint("Pelvis")[:, :2], axis=0)
+    ext1 = np.ptp(m1.joint("Pelvis")[:, :2], axis=0)
+    assert ext1[0] == pytest.approx(1.1 * ext0[0], rel=0.02)
+
+    def slide(m):  # the stance (lower) toe's horizontal speed, median over frames, m/s
+        toes = np.stack([m.joint("LToe"), m.joint("RToe")], 1)
+        low = toes[:, :, 2].argmin(1)
+        xy = toes[np.arange(len(low)), low, :2]
+        same = low[1:] == low[:-1]
+        return np.median(np.linalg.norm(np.diff(xy, axis=0), axis=1)[same]) * 30.0
+
+    assert slide(m1) < 1.1 * slide(m0) + 0.01
+
+
+def test_synth_config_reaches_the_bvh(tmp_path):
+    """body.*_scale and motion.height from the config reach bvh_motion (no rendering)."""
+    from pathlib import Path
+
+    from mocap_torch.synth import build_scene
+
+    bvh = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu" / "131_01.bvh"
+    if not bvh.is_file():
+        pytest.skip(f"{bvh} not found")
+    base = {"motion.bvh": str(bvh), "motion.units": CMU_UNITS, "frames": 30, "preset": "open"}
+    s0 = build_scene(base)
+    s1 = build_scene(dict(base, **{"body.shin_scale": 1.1, "body.upper_arm_scale": 0.9, "motion.height": 1.9}))
+    l0, l1 = _lengths(s0.motion), _lengths(s1.motion)
+    assert s1.motion.height == pytest.approx(1.9, abs=1e-3)
+    assert (l1["shin"] / l1["thigh"]) / (l0["shin"] / l0["thigh"]) == pytest.approx(1.1, rel=1e-4)
+    assert (l1["upper_arm"] / l1["forearm"]) / (l0["upper_arm"] / l0["forearm"]) == pytest.approx(0.9, rel=1e-4)

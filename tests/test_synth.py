@@ -311,3 +311,17 @@ def test_default_scene():
 
     cap = load_capture(default_scene())
     assert cap.n_frames == 300 and len(cap.scene.occlusions) >= 1 and not cap.has_masks
+
+
+def test_walk_bone_factors_keep_the_height():
+    """The per-bone factors on the procedural walk: that bone's share of the height changes, the height does not."""
+    from mocap_torch.synth.config import BodyConfig
+    from mocap_torch.synth.motion import Skeleton
+
+    a = Skeleton.from_body(BodyConfig(height=1.6))
+    b = Skeleton.from_body(BodyConfig(height=1.6, thigh_scale=1.1, forearm_scale=0.9))
+    total = lambda s: s.ankle + s.shin + s.thigh + s.torso + s.head  # noqa: E731
+    assert total(a) == pytest.approx(1.6) and total(b) == pytest.approx(1.6)
+    assert (b.thigh / b.shin) / (a.thigh / a.shin) == pytest.approx(1.1)
+    assert (b.forearm / b.upper_arm) / (a.forearm / a.upper_arm) == pytest.approx(0.9)
+    assert Skeleton.from_body(BodyConfig(height=1.6, thigh_scale=1.0)) == a

@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from .motion import SPEC_JOINTS, Motion
+from .retarget import Proportions, retarget
 
 __all__ = ["BvhJoint", "Bvh", "parse_bvh", "read_bvh", "bvh_to_world", "map_joints", "bvh_motion"]
 
@@ -344,15 +345,22 @@ def bvh_motion(
     room_size: Sequence[float] = (7.0, 6.0, 2.6),
     head_length: float = 0.16,
     foot_clearance: float = 0.03,
+    proportions: Proportions | None = None,
+    height: float | None = None,
 ) -> Motion:
     """A BVH file as a :class:`Motion` in the room.
 
     Scaled by ``units`` (metres per BVH unit), Z up, resampled to ``fps`` from
-    ``start`` seconds, turned about +z by ``yaw_deg`` (None: the ground track's
-    main direction along +x, walking towards +x), centred on ``position`` (None:
-    the room's centre) when ``centre``, and moved vertically so that the lower
-    foot (toe tip, else ankle) is ``foot_clearance`` above the floor in the
-    median frame (the stance foot on the floor).
+    ``start`` seconds, retargeted to ``proportions`` (each bone's length times
+    its factor, :func:`~mocap_torch.synth.retarget.retarget`; None or all 1.0:
+    the file's skeleton), turned about +z by ``yaw_deg`` (None: the ground
+    track's main direction along +x, walking towards +x), centred on
+    ``position`` (None: the room's centre) when ``centre``, and moved vertically
+    so that the lower foot (toe tip, else ankle) is ``foot_clearance`` above the
+    floor in the median frame (the stance foot on the floor). With ``height``,
+    the figure is then scaled uniformly about its ground track's middle (on the
+    floor, at the foot clearance) so that :attr:`Motion.height`, the 90th
+    percentile of the head top's height, is ``height``.
     """
     bvh = read_bvh(path)
     duration = (bvh.n_frames - 1) * bvh.frame_time
@@ -370,6 +378,8 @@ def bvh_motion(
     world = bvh_to_world(forward_kinematics(bvh) * units)
     names, joints = map_joints(bvh, world, head_length)
     joints = _resample(joints, bvh.frame_time, fps, start, frames)
+    if proportions is not None and not proportions.identity:
+        joints = retarget(names, joints, proportions)
 
     ip = names.index("Pelvis")
     track = joints[:, ip, :2]
@@ -398,7 +408,16 @@ def bvh_motion(
     low = joints[:, feet, 2].min(1)  # the lower foot of each frame: mostly the stance foot
     joints[..., 2] += clearance - np.median(low)
     head = joints[:, names.index("Head"), 2]
-    height = float(np.percentile(head, 90))
+    subject = float(np.percentile(head, 90))
+    if height is not None:
+        if not height > clearance:
+            raise ValueError(f"motion.height must be a height in metres, got {height}")
+        k = (float(height) - clearance) / (subject - clearance)
+        track = joints[:, ip, :2]
+        about = np.array([*(0.5 * (track.min(0) + track.max(0))), clearance])
+        joints = about + (joints - about) * k
+        subject = float(np.percentile(joints[:, names.index("Head"), 2], 90))
+    height = subject
     lo, hi = joints[:, ip, :2].min(0), joints[:, ip, :2].max(0)
     if (lo < 0.3).any() or hi[0] > room_size[0] - 0.3 or hi[1] > room_size[1] - 0.3:
         warnings.warn(

@@ -55,9 +55,24 @@ class RigConfig:
 class BodyConfig:
     """The drawn subject (and the procedural walk's skeleton): height, girth and proportions.
 
-    Radii are those of a 1.75 m adult times ``girth * height / 1.75``; the
-    ``*_scale`` factors stretch one segment group against Winter's
-    anthropometric table (legs longer means a shorter torso, same height).
+    Radii are those of a 1.75 m adult times ``girth * height / 1.75``. For the
+    procedural walk, ``height`` is the standing height and the ``*_scale``
+    factors stretch one segment group against Winter's anthropometric table:
+    ``leg_scale`` and ``arm_scale`` as before (legs longer means a shorter
+    torso, same height); the per-bone factors ``thigh_scale``, ``shin_scale``,
+    ``torso_scale`` (hip-joint line to the base of the neck), ``upper_arm_scale``
+    and ``forearm_scale`` multiply their bone, and then the whole figure is
+    scaled to ``height``.
+
+    For a BVH motion (``motion.bvh``), ``height`` is not used (``motion.height``
+    is the subject's height there) and the length factors retarget the file's
+    skeleton (:mod:`mocap_torch.synth.retarget`): each bone keeps its per-frame
+    direction and gets its length times ``thigh_scale`` (times ``leg_scale``),
+    ``shin_scale`` (times ``leg_scale``), ``torso_scale``, ``upper_arm_scale``
+    (times ``arm_scale``), ``forearm_scale`` (times ``arm_scale``); ``hip_scale``
+    and ``shoulder_scale`` scale the widths between the hip and shoulder joints.
+    ``head_scale`` is the head sphere's radius factor in both cases. All 1.0: the
+    file's own skeleton, untouched.
     """
 
     height: float = 1.75
@@ -67,6 +82,11 @@ class BodyConfig:
     shoulder_scale: float = 1.0
     hip_scale: float = 1.0
     head_scale: float = 1.0
+    thigh_scale: float = 1.0
+    shin_scale: float = 1.0
+    torso_scale: float = 1.0
+    upper_arm_scale: float = 1.0
+    forearm_scale: float = 1.0
     shirt: List[float] = field(default_factory=lambda: [200.0, 60.0, 50.0])
     shirt_stripes: List[float] = field(default_factory=lambda: [235.0, 225.0, 200.0])
     stripe_period: float = 0.07  # metres along the spine; 0: no stripes
@@ -107,6 +127,13 @@ class MotionConfig:
     main direction along +x) and, with ``centre``, moved so that the middle of
     its ground track is at ``position`` (None: the room's centre). ``frames``
     left None takes the whole file.
+
+    ``height`` (None: the file's own size) scales the retargeted figure
+    uniformly (about its ground track's middle, on the floor) so that the
+    subject's height, as ``scene.toml`` reports it (the 90th percentile over the
+    frames of the head top's height above the floor), is ``height`` metres. The
+    body's length factors (:class:`BodyConfig`) apply first, so they are
+    proportions against that height.
     """
 
     bvh: Optional[str] = None
@@ -116,6 +143,7 @@ class MotionConfig:
     position: Optional[List[float]] = None
     yaw: Optional[float] = None
     head_length: float = 0.16  # head joint (skull base) to the top of the head when the file stops short
+    height: Optional[float] = None  # metres: the subject's height after retargeting; None: the file's
 
 
 @dataclass

@@ -41,6 +41,7 @@ from .bvh import bvh_motion
 from .config import SynthConfig, config_dict, to_config
 from .motion import SPEC_JOINTS, Motion, walk_motion
 from .presets import Preset, get_preset
+from .retarget import Proportions
 from .raycast import INF, hash2, round_cone_normals, round_cones_t, spheres_t, value_noise
 from .room import FLOOR, STYLES, StaticView, render_static
 
@@ -62,7 +63,7 @@ def _source_digest() -> str:
     """A digest of the modules that decide what a scene looks like: any change to them is a new generator."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
-    for name in ("config", "presets", "motion", "bvh", "body", "raycast", "room", "generate"):
+    for name in ("config", "presets", "motion", "bvh", "retarget", "body", "raycast", "room", "generate"):
         h.update((here / f"{name}.py").read_bytes())
     return h.hexdigest()[:10]
 
@@ -146,6 +147,19 @@ def occlusion_intervals(fraction: np.ndarray, min_frames: int = 5, min_cameras: 
 
 
 # ----------------------------------------------------------------------------- scene
+def body_proportions(body) -> Proportions:
+    """The bone length factors of ``body`` (:class:`~mocap_torch.synth.config.BodyConfig`) for a BVH subject."""
+    return Proportions(
+        thigh=body.leg_scale * body.thigh_scale,
+        shin=body.leg_scale * body.shin_scale,
+        torso=body.torso_scale,
+        upper_arm=body.arm_scale * body.upper_arm_scale,
+        forearm=body.arm_scale * body.forearm_scale,
+        hip_width=body.hip_scale,
+        shoulder_width=body.shoulder_scale,
+    )
+
+
 @dataclass(frozen=True)
 class FrameRender:
     """One rendered frame: ``images (V, H, W, 3)`` float 0-255 (vignetted) before flicker and noise,
@@ -201,6 +215,8 @@ class SynthScene:
                 position=m.position,
                 room_size=cfg.room.size,
                 head_length=m.head_length,
+                proportions=body_proportions(cfg.body),
+                height=m.height,
             )
         else:
             frames = cfg.frames if cfg.frames is not None else int(round(preset.frames * cfg.fps / 30.0))

@@ -13,7 +13,7 @@ stance foot touching the floor, which gives the vertical bob.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -93,7 +93,7 @@ class Skeleton:
         torso = neck - (ankle + shin + thigh)
         if torso < 0.15 * H:
             raise ValueError(f"body.leg_scale={body.leg_scale} leaves no torso")
-        return cls(
+        sk = cls(
             height=H,
             ankle=ankle,
             shin=shin,
@@ -109,6 +109,22 @@ class Skeleton:
             heel_radius=0.036 * s,
             toe_radius=0.03 * s,
         )
+        bones = {
+            "thigh": body.thigh_scale,
+            "shin": body.shin_scale,
+            "torso": body.torso_scale,
+            "upper_arm": body.upper_arm_scale,
+            "forearm": body.forearm_scale,
+        }
+        if all(float(f) == 1.0 for f in bones.values()):
+            return sk  # as before the per-bone factors existed, bit for bit
+        for name, f in bones.items():
+            if not f > 0:
+                raise ValueError(f"body.{name}_scale must be positive, got {f}")
+        sk = replace(sk, **{name: getattr(sk, name) * f for name, f in bones.items()})
+        k = H / (sk.ankle + sk.shin + sk.thigh + sk.torso + sk.head)  # back to the standing height
+        lengths = ("ankle", "shin", "thigh", "torso", "head", "hip_width", "shoulder_width", "upper_arm", "forearm", "heel", "toe")
+        return replace(sk, **{name: getattr(sk, name) * k for name in lengths})
 
     @property
     def leg(self) -> float:
