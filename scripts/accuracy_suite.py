@@ -484,8 +484,8 @@ def track(scene: Path, body: str, run_dir: Path, overrides: list[str], log_dir: 
     log_dir.mkdir(parents=True, exist_ok=True)
     logfile = log_dir / f"{run_dir.name}.log"
     t0 = time.perf_counter()
-    with open(logfile, "w") as fh:
-        fh.write(" ".join(cmd) + "\n")
+    with open(logfile, "a") as fh:  # a rerun (resumed or not) adds to the log of the run it reuses
+        fh.write(f"--- {datetime.now().isoformat(timespec='seconds')}\n" + " ".join(cmd) + "\n")
         fh.flush()
         r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, cwd=REPO)
     return r.returncode, time.perf_counter() - t0, str(logfile)
