@@ -30,6 +30,7 @@ from .cameras import Cameras
 from .config import TrackSettings, settings as track_settings
 from .filter import FactoredFilter
 from .observe import ObservationModel
+from .refine import ShapeFit, fit_shape
 from .render.occluders import obstacle_depth
 from .scores import FrameMaps, Likelihood
 
@@ -133,6 +134,36 @@ class Tracker:
         if present is not None and not bool(present.all()):
             weight = present.to(device=obs.silhouette.device, dtype=obs.silhouette.dtype)  # absent cameras: flat scores
         return FrameMaps.from_observations(obs, cams, camera_weight=weight, occluder_depth=occ, max_distance=self.observer.max_distance)
+
+    def reset(self) -> None:
+        """Forget the filter's state: the next frame is searched for anew."""
+        self.filter.particles = self.filter.log_w = None
+        self.filter.history.clear()
+        self.filter._low_fit = 0
+        self.frames = 0
+
+    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, **fit) -> ShapeFit | None:
+        """The subject's proportions from the first frames: tracks ``batches`` (frame batches of the
+        capture's start), fits the body's shape to ``frames`` of them spread over it, takes it, and resets.
+
+        Only frames that at least ``min_cameras`` cameras see count; with fewer
+        than 3 such frames nothing is fitted (None). Keywords go to
+        :func:`~mocap_torch.refine.fit_shape`. The body keeps its shape unless
+        the fit explains those frames better.
+        """
+        seen = []
+        for b in batches:
+            maps = self.maps(b.images, b.masks, b.present)
+            res = self.filter.step(maps)
+            if res.seen >= min_cameras and not res.reinitialised:
+                seen.append((maps, res.pose))
+        self.reset()
+        if len(seen) < 3:
+            return None
+        pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
+        result = fit_shape(self.likelihood, torch.stack([seen[i][1] for i in pick]), [seen[i][0] for i in pick], self.filter.step_size, **fit)
+        self.body.set_shape(result.shape)
+        return result
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""

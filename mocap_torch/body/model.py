@@ -18,12 +18,13 @@ import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Mapping
 
 import torch
 
 from .urdf_gen import REFERENCE_HEIGHT, URDF_DIR
 
-__all__ = ["BodyModel", "Factor", "Kinematics", "load_body", "BODY_MODELS", "JOINT_NAMES"]
+__all__ = ["BodyModel", "Factor", "Kinematics", "load_body", "BODY_MODELS", "JOINT_NAMES", "SEGMENT_JOINTS"]
 
 # The spec's joint table (dataset-format.md), in its order.
 JOINT_NAMES = (
@@ -32,6 +33,18 @@ JOINT_NAMES = (
 )  # fmt: skip
 
 BODY_MODELS = ("paper8", "full")
+
+# the segments measured between the spec's joints (the left side where there are two)
+SEGMENT_JOINTS = {
+    "thigh": ("LHip", "LKnee"),
+    "shin": ("LKnee", "LAnkle"),
+    "trunk": ("Pelvis", "Neck"),
+    "hip_width": ("LHip", "RHip"),
+    "head": ("Neck", "Head"),
+    "shoulder_width": ("LShoulder", "RShoulder"),
+    "upper_arm": ("LShoulder", "LElbow"),
+    "forearm": ("LElbow", "LWrist"),
+}
 
 
 def _floats(s: str) -> tuple[float, ...]:
@@ -100,10 +113,14 @@ class BodyModel:
         name: ``"paper8"`` or ``"full"``, or a path to a URDF file of the same form.
         height: the subject's height in metres; lengths and radii are scaled by
             ``height / 1.75``. ``None`` keeps the reference size.
+        shape: the subject's proportions on top of that: a length factor per
+            segment the URDF declares (``<mocap_segment>``: ``trunk``, ``thigh``,
+            ``shin``, ...) and ``girth`` for every radius; 1 where not given
+            (:attr:`shape_names` lists them). See :meth:`set_shape`.
         dtype, device: of every tensor the model returns.
     """
 
-    def __init__(self, name: str | Path = "paper8", height: float | None = None, dtype=torch.float32, device=None):
+    def __init__(self, name: str | Path = "paper8", height: float | None = None, dtype=torch.float32, device=None, shape: Mapping[str, float] | None = None):
         import pytorch_kinematics as pk
 
         path = Path(name) if str(name).endswith(".urdf") else URDF_DIR / f"{name}.urdf"
@@ -122,8 +139,7 @@ class BodyModel:
         root = ET.fromstring(text)
         capsules = [e.attrib for e in root.findall("mocap_capsule")]
         markers = [e.attrib for e in root.findall("mocap_marker")]
-        facts = root.find("mocap_body")
-        self._standing_ref = float(facts.attrib["standing_height"]) if facts is not None and "standing_height" in facts.attrib else None
+        segments = [e.attrib for e in root.findall("mocap_segment")]
         std = re.sub(r"\s*<mocap_\w+[^>]*/>", "", text)
         self.chain = pk.build_chain_from_urdf(std.encode())
 
@@ -177,6 +193,22 @@ class BodyModel:
         self.marker_link = torch.tensor([fidx[m["link"]] for m in markers], dtype=torch.long)
         self._marker_ref = torch.tensor([_floats(m["xyz"]) for m in markers], dtype=torch.float64)
 
+        # ---- segments: which factor of the shape multiplies each length, per axis of each link frame
+        self.shape_names: tuple[str, ...] = (*dict.fromkeys(e["name"] for e in segments), "girth")
+        link_axis = {}
+        for e in segments:
+            axis = "xyz".index(e["axis"])
+            for link in e["links"].split():
+                link_axis[(fidx[link], axis)] = self.shape_names.index(e["name"])
+        one = len(self.shape_names)  # the constant 1 appended to the factors
+        of = lambda link: [link_axis.get((link, a), one) for a in range(3)]  # noqa: E731
+        self._off_seg = torch.tensor([of(p) if p >= 0 else [one] * 3 for p in self._parent], dtype=torch.long)
+        self._pts_seg = torch.tensor([of(int(link)) for link in self.part_link], dtype=torch.long)
+        self._marker_seg = torch.tensor([of(int(link)) for link in self.marker_link], dtype=torch.long)
+        self._shape = torch.ones(len(self.shape_names), dtype=torch.float64)
+        if shape:
+            self._shape = self._shape_vector(shape)
+
         self.heading_dof = self.dof_names.index("heading")
         self.position_dofs = tuple(self.dof_names.index(n) for n in ("tx", "ty", "tz"))
         self.factors = self._factor_tree(fidx)
@@ -189,7 +221,7 @@ class BodyModel:
     def _factor_tree(self, fidx) -> tuple[Factor, ...]:
         part_links = sorted(set(self.part_link.tolist()))
         # nearest ancestor link that carries parts, and the dofs on the way there
-        groups = []
+        groups = {}
         for link in part_links:
             dofs, f = [], link
             while True:
@@ -198,22 +230,27 @@ class BodyModel:
                 f = self._parent[f]
                 if f < 0 or f in part_links:
                     break
-            groups.append((link, f if f >= 0 else -1, tuple(sorted(dofs))))
+            groups[link] = (f if f >= 0 else -1, tuple(sorted(dofs)))
+        # a link fixed to its part-carrying ancestor (no dofs between) belongs to that ancestor's factor
+        owner = {}
+        for link in part_links:  # parents come first: frames are in depth-first order
+            parent, dofs = groups[link]
+            owner[link] = owner[parent] if (not dofs and parent >= 0) else link
+        heads = [link for link in part_links if owner[link] == link]
         # tree order: breadth first from the root factor
-        by_link = {g[0]: g for g in groups}
-        ordered, queue = [], [g[0] for g in groups if g[1] == -1]
+        ordered, queue = [], [link for link in heads if groups[link][0] == -1]
         while queue:
             link = queue.pop(0)
             ordered.append(link)
-            queue += [g[0] for g in groups if g[1] == link]
+            queue += [g for g in heads if groups[g][0] >= 0 and owner[groups[g][0]] == link]
         index = {link: i for i, link in enumerate(ordered)}
         factors, seen = [], []
         for link in ordered:
-            _, parent, dofs = by_link[link]
-            parts = tuple(i for i, pl in enumerate(self.part_link.tolist()) if pl == link)
+            parent, dofs = groups[link]
+            parts = tuple(i for i, pl in enumerate(self.part_link.tolist()) if owner[pl] == link)
             seen += parts
             factors.append(
-                Factor(self.frame_names[link], dofs, parts, index[parent] if parent >= 0 else -1, tuple(sorted(seen)))
+                Factor(self.frame_names[link], dofs, parts, index[owner[parent]] if parent >= 0 else -1, tuple(sorted(seen)))
             )
         all_dofs = sorted(d for f in factors for d in f.dofs)
         if all_dofs != list(range(self.D)):
@@ -222,24 +259,76 @@ class BodyModel:
 
     def _cast(self) -> None:
         dd = dict(dtype=self.dtype, device=self.device)
-        s = self.scale
         self.off_R = self._off_R.to(**dd)
-        self.off_t = (self._off_t_ref * s).to(**dd)
         self.axes_dof = self._axes.to(**dd)
-        self.part_pts = (self._part_pts_ref * s).to(**dd)
-        self.radii = (self._radii_ref * s).to(**dd)
-        self.marker_pts = (self._marker_ref * s).to(**dd)
         self.lower = self._lower.to(**dd)
         self.upper = self._upper.to(**dd)
         self.speed = self._speed.to(**dd)
         self.part_link = self.part_link.to(self.device)
         self.marker_link = self.marker_link.to(self.device)
+        for k in ("_off_seg", "_pts_seg", "_marker_seg"):
+            setattr(self, k, getattr(self, k).to(self.device))
+        self.off_t, self.part_pts, self.radii, self.marker_pts = self.geometry(self._shape.to(**dd))
         self._flatten()
-        if self._standing_ref is not None:
-            self._standing = self._standing_ref * s
-        else:
-            kin = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device))
-            self._standing = -float((kin.axes[0, :, :, 2] - kin.radii).min())
+        self._standing = self._standing_height()
+
+    def _standing_height(self) -> float:
+        kin = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device))
+        return -float((kin.axes[0, :, :, 2] - kin.radii).min())
+
+    def geometry(self, shape: torch.Tensor):
+        """The lengths of a shape ``(K,)`` (factors in :attr:`shape_names` order), differentiably.
+
+        Returns ``(off_t (F, 3), part_pts (L, 2, 3), radii (L, 2), marker_pts (M, 3))``:
+        the reference table scaled by the height, each length along a
+        segment's axis times its factor, each radius times ``girth``.
+        """
+        dd = dict(dtype=shape.dtype, device=shape.device)
+        table = torch.cat([shape, shape.new_ones(1)]) * self.scale  # the last: lengths no segment claims
+        off_t = self._off_t_ref.to(**dd) * table[self._off_seg]
+        pts = self._part_pts_ref.to(**dd) * table[self._pts_seg][:, None, :]
+        radii = self._radii_ref.to(**dd) * (self.scale * shape[self.shape_names.index("girth")])
+        markers = self._marker_ref.to(**dd) * table[self._marker_seg]
+        return off_t, pts, radii, markers
+
+    def _shape_vector(self, shape: Mapping[str, float]) -> torch.Tensor:
+        unknown = sorted(set(shape) - set(self.shape_names))
+        if unknown:
+            raise ValueError(f"unknown body segments {unknown}: the {self.name} model has {list(self.shape_names)}")
+        vals = [float(shape.get(n, 1.0)) for n in self.shape_names]
+        if not all(math.isfinite(v) and 0.5 <= v <= 2.0 for v in vals):
+            raise ValueError(f"body shape factors must be between 0.5 and 2, got {dict(zip(self.shape_names, vals))}")
+        return torch.tensor(vals, dtype=torch.float64)
+
+    @property
+    def shape(self) -> dict[str, float]:
+        """The subject's proportions: a factor per name of :attr:`shape_names` (1: the reference table scaled by the height)."""
+        return {n: float(v) for n, v in zip(self.shape_names, self._shape.tolist())}
+
+    def set_shape(self, shape: Mapping[str, float]) -> "BodyModel":
+        """Take the subject's proportions ``{segment: factor}`` (unnamed segments 1); returns self.
+
+        In place, into the same tensors, so that whatever holds them (a
+        compiled likelihood) sees the new lengths.
+        """
+        self._shape = self._shape_vector(shape)
+        new = self.geometry(self._shape.to(dtype=self.dtype, device=self.device))
+        for old, value in zip((self.off_t, self.part_pts, self.radii, self.marker_pts), new):
+            old.copy_(value)
+        self._standing = self._standing_height()
+        return self
+
+    def segment_lengths(self, shape: torch.Tensor | None = None) -> dict[str, float]:
+        """The model's segment lengths (m) between the spec's joints, standing straight: thigh, shin, trunk, ...
+
+        The pairs of :data:`SEGMENT_JOINTS` whose joints the model reports.
+        """
+        j = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device), shape=shape).joints[0]
+        out = {}
+        for name, (a, b) in SEGMENT_JOINTS.items():
+            if a in self.joint_names and b in self.joint_names:
+                out[name] = float((j[self.joint_names.index(a)] - j[self.joint_names.index(b)]).norm())
+        return out
 
     def _flatten(self) -> None:
         """Index tensors for the level-by-level forward kinematics."""
@@ -314,12 +403,8 @@ class BodyModel:
 
     @property
     def standing_height(self) -> float:
-        """Pelvis height above the floor when standing straight (m), scaled with the body.
-
-        The URDF's ``<mocap_body standing_height=.../>`` when it states one (at
-        the reference height), else the height that puts the lowest point of
-        the parts (a capsule's end minus its radius) on the floor in the zero pose.
-        """
+        """Pelvis height above the floor when standing straight (m): the height that puts the
+        lowest point of the parts (a capsule's end minus its radius) on the floor in the zero pose."""
         return self._standing
 
     def stances(self) -> torch.Tensor:
@@ -366,17 +451,29 @@ class BodyModel:
                 out[..., i] = -out[..., i]
         return self.clamp(out)
 
+    def subtree(self, factor: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """The degrees of freedom and parts of factor ``factor`` and all its descendants (a limb, from its root)."""
+        members = {factor}
+        for i, f in enumerate(self.factors):  # parents come before children in tree order
+            if f.parent in members:
+                members.add(i)
+        dofs = tuple(sorted(d for i in members for d in self.factors[i].dofs))
+        parts = tuple(sorted(p for i in members for p in self.factors[i].parts))
+        return dofs, parts
+
     def max_step(self, fps: float) -> torch.Tensor:
         """Largest change of each degree of freedom in one frame ``(D,)``: its speed / fps."""
         return self.speed / fps
 
     # ------------------------------------------------------------ kinematics
-    def link_frames(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def link_frames(self, q: torch.Tensor, off_t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """World frames of every link: rotations ``(P, F, 3, 3)`` and origins ``(P, F, 3)``.
 
         One batched pass: the joint rotations of all revolute frames at once,
         then the tree composed level by level (frames of one depth together).
+        ``off_t (F, 3)`` replaces the model's joint offsets (another shape's, :meth:`geometry`).
         """
+        off_t = self.off_t if off_t is None else off_t
         if q.ndim != 2 or q.shape[-1] != self.D:
             raise ValueError(f"poses must have shape (P, {self.D}), got {tuple(q.shape)}")
         P = q.shape[0]
@@ -386,8 +483,8 @@ class BodyModel:
         Rj = self._rev_I + s * self._rev_K + (1.0 - c) * self._rev_KK  # (P, n_rev, 3, 3)
         R_rev = _mm(self.off_R[self._rev_frame], Rj)  # (P, n_rev, 3, 3)
         R_loc = torch.cat([self.off_R.expand(P, -1, -1, -1), R_rev], 1)[:, self._loc_index]
-        t_pris = self.off_t[self._pris_frame] + self._pris_dir * q[:, self._pris_dof, None]  # (P, n_pris, 3)
-        t_loc = torch.cat([self.off_t.expand(P, -1, -1), t_pris], 1)[:, self._tloc_index]
+        t_pris = off_t[self._pris_frame] + self._pris_dir * q[:, self._pris_dof, None]  # (P, n_pris, 3)
+        t_loc = torch.cat([off_t.expand(P, -1, -1), t_pris], 1)[:, self._tloc_index]
         Rs = [R_loc[:, self._levels[0]]]
         ts = [t_loc[:, self._levels[0]]]
         for lvl, par in zip(self._levels[1:], self._level_parent[1:]):
@@ -399,14 +496,19 @@ class BodyModel:
         t = torch.cat(ts, 1)[:, self._frame_order]
         return R, t
 
-    def forward(self, q: torch.Tensor) -> Kinematics:
-        """Forward kinematics for poses ``(P, D)``."""
-        R, t = self.link_frames(q)
+    def forward(self, q: torch.Tensor, shape: torch.Tensor | None = None) -> Kinematics:
+        """Forward kinematics for poses ``(P, D)``; ``shape (K,)`` (factors in :attr:`shape_names` order,
+        differentiable) replaces the model's own proportions."""
+        if shape is None:
+            off_t, pts, radii, markers = self.off_t, self.part_pts, self.radii, self.marker_pts
+        else:
+            off_t, pts, radii, markers = self.geometry(shape)
+        R, t = self.link_frames(q, off_t)
         Rm, tm = R[:, self.marker_link], t[:, self.marker_link]
-        joints = (Rm @ self.marker_pts[..., None])[..., 0] + tm
+        joints = (Rm @ markers[..., None])[..., 0] + tm
         Rp, tp = R[:, self.part_link], t[:, self.part_link]
-        axes = torch.einsum("plij,lkj->plki", Rp, self.part_pts) + tp[:, :, None]
-        return Kinematics(joints=joints, axes=axes, radii=self.radii, rotations=R, translations=t)
+        axes = torch.einsum("plij,lkj->plki", Rp, pts) + tp[:, :, None]
+        return Kinematics(joints=joints, axes=axes, radii=radii, rotations=R, translations=t)
 
     __call__ = forward
 
@@ -415,6 +517,6 @@ class BodyModel:
         return self.forward(q).joints
 
 
-def load_body(name: str = "paper8", height: float | None = None, dtype=torch.float32, device=None) -> BodyModel:
-    """Load a body model by name (``paper8`` or ``full``) scaled to ``height`` metres."""
-    return BodyModel(name, height=height, dtype=dtype, device=device)
+def load_body(name: str = "paper8", height: float | None = None, dtype=torch.float32, device=None, shape: Mapping[str, float] | None = None) -> BodyModel:
+    """Load a body model by name (``paper8`` or ``full``) scaled to ``height`` metres, with the subject's ``shape``."""
+    return BodyModel(name, height=height, dtype=dtype, device=device, shape=shape)

@@ -14,9 +14,11 @@ pytorch-kinematics:
 - ``<mocap_capsule name link start end radius_start radius_end/>``: a body
   part, a tapered capsule between two points of a link frame;
 - ``<mocap_marker name link xyz/>``: a named joint of the spec's table;
-- ``<mocap_body standing_height/>``: facts about the whole body, here the
-  pelvis height above the floor when standing straight (without it, the
-  model derives one from its parts).
+- ``<mocap_segment name links axis/>``: a body segment whose length can be
+  the subject's own: along ``axis`` of each of ``links``' frames, every
+  length (the child joints' origins, the capsules' end points, the markers)
+  is multiplied by the segment's factor (:class:`mocap_torch.body.BodyShape`).
+  The ``girth`` factor multiplies every radius.
 """
 
 from __future__ import annotations
@@ -102,8 +104,12 @@ class _Builder:
             f'radius_start="{_f(r0)}" radius_end="{_f(r1)}"/>'
         )
 
-    def body_facts(self, standing_height: float) -> None:
-        self.extras.append(f'  <mocap_body standing_height="{_f(standing_height)}"/>')
+    def fixed(self, name, parent, child, xyz) -> None:
+        self.link(child)
+        self.joint(name, "fixed", parent, child, xyz)
+
+    def segment(self, name: str, links, axis: str) -> None:
+        self.extras.append(f'  <mocap_segment name="{name}" links="{" ".join(links)}" axis="{axis}"/>')
 
     def marker(self, name, link, xyz) -> None:
         self.extras.append(f'  <mocap_marker name="{name}" link="{link}" xyz="{_v(*xyz)}"/>')
@@ -188,9 +194,9 @@ def _arm(b: _Builder, side: str) -> None:
     lo = side.lower()
     upper, fore = f"{lo}uarm", f"{lo}farm"
     b.chain(
-        "pelvis",
+        "chest",
         upper,
-        (0, s * SHOULDER_HALF, TORSO - SHOULDER_DROP),
+        (0, s * SHOULDER_HALF, 0),
         [
             (f"{lo}shoulder_flex", (0, -1, 0), -1.0, 3.0, V_SHOULDER),
             (f"{lo}shoulder_abd", (s, 0, 0), -0.3, 2.5, V_SHOULDER),
@@ -205,21 +211,34 @@ def _arm(b: _Builder, side: str) -> None:
     b.marker(f"{side}Wrist", fore, (0, 0, -FOREARM))
 
 
+def _segments(b: _Builder, arms: bool) -> None:
+    """The segments whose lengths are the subject's own (:class:`mocap_torch.body.BodyShape`)."""
+    b.segment("trunk", ["pelvis"], "z")
+    b.segment("hip_width", ["pelvis"], "y")
+    b.segment("thigh", ["lthigh", "rthigh"], "z")
+    b.segment("shin", ["lshin", "rshin"], "z")
+    b.segment("head", ["head"], "z")
+    if arms:
+        b.segment("shoulder_width", ["chest"], "y")
+        b.segment("upper_arm", ["luarm", "ruarm"], "z")
+        b.segment("forearm", ["lfarm", "rfarm"], "z")
+
+
 def paper8() -> str:
     """The paper's 8 degrees of freedom: torso x, y, z, heading; hip and knee flexion of both legs."""
     b = _Builder("paper8")
-    b.body_facts(THIGH + SHIN + ANKLE_HEIGHT)
     _root(b, rotations=False)
-    _torso_parts(b, "pelvis", (0, 0, TORSO))
+    b.fixed("neck", "pelvis", "head", (0, 0, TORSO))
+    _torso_parts(b, "head", (0, 0, 0))
     for side in "LR":
         _leg(b, side, full=False)
+    _segments(b, arms=False)
     return b.text("The paper's 8-DoF torso-and-legs model.")
 
 
 def full() -> str:
     """The whole body: 26 degrees of freedom, 13 parts."""
     b = _Builder("full")
-    b.body_facts(THIGH + SHIN + ANKLE_HEIGHT)
     _root(b, rotations=True)
     b.chain(
         "pelvis",
@@ -230,8 +249,10 @@ def full() -> str:
     _torso_parts(b, "head", (0, 0, 0))
     for side in "LR":
         _leg(b, side, full=True)
+    b.fixed("chest", "pelvis", "chest", (0, 0, TORSO - SHOULDER_DROP))
     for side in "LR":
         _arm(b, side)
+    _segments(b, arms=True)
     return b.text("Whole-body model: torso, head, arms, legs, feet.")
 
 

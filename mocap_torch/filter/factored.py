@@ -28,7 +28,9 @@ import torch
 from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import floor_bounds
+from ..refine import RefineSettings, refine_poses
 from ..scores import FrameMaps, Likelihood
+from .diffusion import lattice
 from .resampling import Weights
 
 __all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS"]
@@ -65,6 +67,18 @@ class FilterSettings:
             at the angles they had: they pin the torso's height and heading).
             The wide passes after a (re)initialisation always use the whole
             body: the torso alone cannot tell its height.
+        limb_search: at each limb's root factor (a child of the torso's), this many
+            candidates join the particles: particles whose whole limb (the root
+            factor's degrees of freedom and its descendants') is drawn anew over
+            the joint limits, so that a lost limb is searched for again on its own;
+            the set is weighted together and resampling keeps the best (0: none).
+        limb_parts: what weights a limb's root factor: ``"own"`` (the parts placed
+            so far, strictly factored) or ``"whole"`` (with the rest of the limb at
+            the angles it had, as ``root_parts`` does for the torso); with
+            ``limb_search`` the whole limb always.
+        refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
+            gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
+            ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``).
     """
 
     estimate: str = "mean"
@@ -78,11 +92,30 @@ class FilterSettings:
     init_grid: float = 0.1
     init_passes: int = 5
     root_parts: str = "whole"
+    limb_search: int = 0
+    limb_parts: str = "own"
+    refine: str = "none"
+    refine_steps: int = 5
+    refine_step_size: float = 0.3
+    refine_k: int = 4
+    refine_prior: float = 0.0
+    refine_blur: float = 1.5
+
+    @property
+    def refinement(self) -> RefineSettings:
+        return RefineSettings(self.refine, self.refine_steps, self.refine_step_size, self.refine_k, self.refine_prior, self.refine_blur)
 
     def __post_init__(self) -> None:
+        try:
+            self.refinement
+        except ValueError as e:  # RefineSettings names its fields without the prefix
+            raise ValueError(f"refine{'' if str(e).startswith('mode') else '_'}{str(e).removeprefix('mode')}") from None
         check_choice(self.estimate, ESTIMATES, "estimate")
         check_choice(self.predict, PREDICTIONS, "predict")
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
+        check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
+        if not (isinstance(self.limb_search, int) and self.limb_search >= 0):
+            raise ValueError(f"limb_search must be an integer >= 0, got {self.limb_search!r}")
         for k in ("orientation_lag", "lost_frames", "init_passes"):
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
@@ -143,8 +176,8 @@ def initialise_pose(
     x0, x1, y0, y1 = bounds
 
     def p_score(q):
-        # P of the whole body, without union or occluders (the search's own choice), summed over cameras
-        return torch.cat([likelihood.pixel(c, maps, union=False, occluders=False).sum(1) for c in q.split(chunk)])
+        # P of the whole body (the weights' own: union of the parts, points behind known obstacles left out), summed over cameras
+        return torch.cat([likelihood.pixel(c, maps).sum(1) for c in q.split(chunk)])
 
     def grid(xa, xb, ya, yb, step):
         xs = torch.arange(xa, xb + 1e-9, step, dtype=dt, device=dev)
@@ -253,6 +286,22 @@ class FactoredFilter:
         a, b = self.history[-1], self.history[-1 - lag]
         return torch.stack([a[tx] - b[tx], a[ty] - b[ty]])
 
+    def _limb_candidates(self, q: torch.Tensor, dofs: tuple[int, ...], n: int) -> torch.Tensor:
+        """``n`` particles drawn from ``q`` with the limb's ``dofs`` spread anew over their joint limits.
+
+        A regular lattice over the limits (every degree of freedom takes ``n``
+        evenly spaced values), shifted at random each time, so that successive
+        frames fill the gaps.
+        """
+        d = torch.as_tensor(dofs, dtype=torch.long, device=q.device)
+        base = q[torch.randint(q.shape[0], (n,), generator=self.generator, device=q.device)].clone()
+        u = lattice(n, d.numel(), q.dtype, q.device)  # (n, d) in (-1, 1)
+        shift = torch.rand(d.numel(), generator=self.generator, dtype=q.dtype, device=q.device) * 2.0
+        u = torch.remainder(u + 1.0 + shift, 2.0) * 0.5  # (0, 1)
+        lo, hi = self.body.lower[d], self.body.upper[d]
+        base[:, d] = lo + u * (hi - lo)
+        return base
+
     # ------------------------------------------------------------ one frame
     @torch.no_grad()
     def step(self, maps: FrameMaps) -> FrameResult:
@@ -298,12 +347,17 @@ class FactoredFilter:
         for k in range(passes):
             step = self.step_size * float(passes - k)
             for i, factor in enumerate(self.body.factors):
-                for dofs in self.diffusion.stages(factor.dofs):
+                for j, dofs in enumerate(self.diffusion.stages(factor.dofs)):
                     t0 = time.perf_counter()
                     q = self.body.clamp(self.diffusion(q, lw, dofs, step, self.generator))
                     t1 = time.perf_counter()
                     whole = cfg.root_parts == "whole" or (reinit and k < passes - 1)
                     parts = None if (i == 0 and whole) else factor.cumulative_parts
+                    if i > 0 and factor.parent == 0 and (cfg.limb_search or cfg.limb_parts == "whole"):
+                        limb_dofs, limb_parts = self.body.subtree(i)
+                        parts = tuple(sorted(set(factor.cumulative_parts) | set(limb_parts)))
+                        if cfg.limb_search and j == 0:
+                            q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search)])
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
                     t_diff += t1 - t0
@@ -320,6 +374,16 @@ class FactoredFilter:
             # keep the heading continuous with the particles (no wrap jump)
             pose[h] = pose[h] + 2 * math.pi * torch.round((q[int(lw.argmax()), h] - pose[h]) / (2 * math.pi))
         pose = self.body.clamp(pose)
+        r = cfg.refinement
+        if r.mode != "none":
+            t0 = time.perf_counter()
+            cands = pose[None] if r.mode == "estimate" else torch.cat([pose[None], q[torch.topk(lw, min(r.k, lw.numel())).indices]])
+            prev = self.history[-1] if self.history else None
+            refined, obj = refine_poses(self.likelihood, cands, maps, self.step_size, r, previous=prev, displacement=disp)
+            best = refined[int(obj.argmin())]
+            self.particles = self.body.clamp(self.particles + (best - pose))  # the particles follow the estimate
+            pose = best
+            timings["refine"] = time.perf_counter() - t0
         fit = _fit(self.likelihood, pose, maps)
         self._low_fit = self._low_fit + 1 if (fit < cfg.lost_fit and seen >= 2) else 0
         self.history.append(pose)

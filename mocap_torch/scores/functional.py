@@ -87,18 +87,27 @@ def gather_nearest(image: torch.Tensor, x: torch.Tensor, y: torch.Tensor, camera
     return torch.where(inside, vals, torch.full_like(vals, outside))
 
 
-def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False) -> torch.Tensor:
-    """P = I / (N + 1) from the overlap sums, ``N = A + S - 2 I`` (clamped at 0).
+PIXEL_FORMS = ("paper", "iou", "xor")
+
+
+def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False, form: str = "paper") -> torch.Tensor:
+    """P from the overlap sums, ``N = A + S - 2 I`` (clamped at 0): the pixels in one of model and silhouette but not both.
 
     Args:
         inter: ``I``, model area on the silhouette, pixels.
         area: ``A``, the model's area, pixels.
         silhouette_area: ``S``, the silhouette's area; broadcasts with the others.
-        iou: return ``I / (I + N + 1)`` instead, the intersection over union
-            (the fit of a pose), from the same ``N``.
+        iou: the intersection over union ``I / (I + N + 1)`` (the fit of a pose), whatever ``form``.
+        form: ``"paper"``: ``I / (N + 1)``, the paper's; ``"iou"``: ``I / (I + N + 1)``;
+            ``"xor"``: ``-N / 100``, the mismatched pixels (hundreds), each pixel of every
+            camera counting the same however large the silhouette.
     """
     N = (area + silhouette_area - 2.0 * inter).clamp_min(0.0)
-    return inter / (inter + N + 1.0) if iou else inter / (N + 1.0)
+    if iou or form == "iou":
+        return inter / (inter + N + 1.0)
+    if form == "xor":
+        return -N / 100.0
+    return inter / (N + 1.0)
 
 
 def chamfer_score(distance_sum: torch.Tensor, count: torch.Tensor, min_count: float = 1.0) -> torch.Tensor:

@@ -24,7 +24,7 @@ from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
-from .functional import fuse, pixel_score
+from .functional import PIXEL_FORMS, fuse, pixel_score
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
 from .modules import ChamferScore, OrientationScore, PixelScore
 
@@ -75,6 +75,8 @@ class LikelihoodSettings:
             outline points left out), as a renderer would; sample path.
         occluders: leave out model points behind the known obstacles
             (``FrameMaps.occluder_depth``).
+        p_form: the form of P (:func:`~mocap_torch.scores.functional.pixel_score`):
+            ``"paper"`` ``I / (N + 1)``, ``"iou"``, or ``"xor"`` (the mismatched pixels).
         chunk: particles per kernel call on the sample path; more are scored
             in blocks of this many, whose per-point buffers stay in the caches
             (in one call, 4,000 particles ran about 25 % slower per particle
@@ -91,6 +93,7 @@ class LikelihoodSettings:
     sigma: float = 0.5
     union: bool = True
     occluders: bool = True
+    p_form: str = "paper"
     chunk: int = 1024
 
     def __post_init__(self) -> None:
@@ -99,6 +102,7 @@ class LikelihoodSettings:
             raise ValueError(f"temperatures must be a Temperatures, got {self.temperatures!r}")
         check_choice(self.path, PATHS, "path")
         check_choice(self.lookup, LOOKUPS, "lookup")
+        check_choice(self.p_form, PIXEL_FORMS, "p_form")
         for k in ("n_along", "n_across", "n_outline", "chunk"):
             check_positive(getattr(self, k), k, integer=True)
         check_positive(self.sigma, "sigma")
@@ -180,7 +184,7 @@ class Likelihood(nn.Module):
         self.body = body
         self.selected = self.settings.selected
         T = self.settings.temperatures
-        self.P, self.C, self.O = PixelScore(T.P), ChamferScore(T.C), OrientationScore(T.O)
+        self.P, self.C, self.O = PixelScore(T.P, self.settings.p_form), ChamferScore(T.C), OrientationScore(T.O)
         self.profile = bool(profile)
         self.timings: dict[str, float] = {}
         self._part_weights: dict = {}
@@ -231,22 +235,22 @@ class Likelihood(nn.Module):
         """Poses ``(P, D)`` -> part axes ``(P, L, 2, 3)`` in the world."""
         return self.body(q).axes
 
-    def _projection_impl(self, axes, cameras):
-        """Part axes -> :class:`Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``."""
-        proj = project_parts(axes, self.body.radii, cameras)
+    def _projection_impl(self, axes, radii, cameras):
+        """Part axes and radii -> :class:`Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``."""
+        proj = project_parts(axes, radii, cameras)
         return Capsules.from_projection(proj), proj.valid.permute(1, 2, 0).contiguous()
 
     def _project(self, q, cameras):
         """Poses -> capsules and validity (:meth:`_projection_impl`), staged."""
-        return self._run("projection", self._run("kinematics", q), cameras)
+        return self._run("projection", self._run("kinematics", q), self.body.radii, cameras)
 
-    def _scores_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders):
+    def _scores_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders, lookup=None):
         """The lattice kernel and the scores P, C ``(P, V)`` made of it (one fused stage when compiled)."""
         s = self.settings
         pixel, chamfer = "P" in self.selected, "C" in self.selected
         o = lattice_overlap(
             caps, valid, part_weight, silhouette, distance, max_distance,
-            s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occluders, s.lookup,
+            s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occluders, lookup or s.lookup,
         )  # fmt: skip
         p = self.P(o.inter, o.area, silhouette_area[:, None]).t() if pixel else None
         c = self.C(o.distance_sum, o.count).t() if chamfer else None
@@ -264,7 +268,7 @@ class Likelihood(nn.Module):
         args = (part_weight, maps.silhouette, maps.silhouette_area, maps.distance, maps.max_distance, self._occluders(maps))
         if self.settings.lookup == "bilinear":  # for gradients: eager, autograd through the lookups
             kin = self.body(q)
-            caps, valid = self._projection_impl(kin.axes, maps.cameras)
+            caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
             return self._scores_impl(caps, valid, *args)
         caps, valid = self._project(q, maps.cameras)
         return self._run("scores", caps, valid, *args)
@@ -295,7 +299,7 @@ class Likelihood(nn.Module):
         union = s.union if union is None else union
         use_occ = s.occluders if occluders is None else occluders
         kin = self.body(q)
-        caps, valid = self._projection_impl(kin.axes, maps.cameras)
+        caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
         o = lattice_overlap(
             caps, valid, self.part_weight(parts), maps.silhouette, maps.distance, maps.max_distance,
             s.n_along, s.n_across, s.n_outline, True, chamfer, union, maps.occluder_depth if use_occ else None, s.lookup,
@@ -362,6 +366,48 @@ class Likelihood(nn.Module):
         if not s:
             return torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
         return fuse(s, self.temperatures)
+
+    def objective(
+        self,
+        q: torch.Tensor,
+        maps: FrameMaps,
+        *,
+        shape: torch.Tensor | None = None,
+        displacement: torch.Tensor | None = None,
+        use_orientation: bool = True,
+        silhouette: torch.Tensor | None = None,
+        p_form: str | None = None,
+    ) -> torch.Tensor:
+        """The fused negative log score ``(P,)`` of each pose on its own, differentiable in the pose and the body's shape.
+
+        ``-(sum over cameras of P / T_P + C / T_C) - O / T_O`` of the selected
+        scores: the log weight of :meth:`forward` before the softmax's
+        normalisation over the particles, which a single pose does not have.
+        The lookups are bilinear; ``shape (K,)`` replaces the body's
+        proportions (:meth:`~mocap_torch.body.BodyModel.forward`),
+        ``silhouette (V, 1, H, W)`` the frame's (a smoothed one gives the
+        gradients a wider reach) and ``p_form`` the form of P
+        (:func:`~mocap_torch.scores.functional.pixel_score`). Eager, for autograd.
+        """
+        s, T = self.settings, self.temperatures
+        total = torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
+        pixel, chamfer = "P" in self.selected, "C" in self.selected
+        if pixel or chamfer:
+            kin = self.body(q, shape=shape)
+            caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
+            o = lattice_overlap(
+                caps, valid, self.part_weight(None), maps.silhouette if silhouette is None else silhouette, maps.distance,
+                maps.max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, self._occluders(maps), "bilinear",
+            )  # fmt: skip
+            cw = torch.ones(len(maps.cameras), dtype=q.dtype, device=q.device) if maps.camera_weight is None else maps.camera_weight.to(q.dtype)
+            if pixel:
+                p = pixel_score(o.inter, o.area, maps.silhouette_area[:, None], form=p_form or s.p_form)
+                total = total + (p * cw[:, None]).sum(0) / T["P"]
+            if chamfer:
+                total = total + (self.C(o.distance_sum, o.count) * cw[:, None]).sum(0) / T["C"]
+        if "O" in self.selected and use_orientation:
+            total = total + self.O(q[:, self.body.heading_dof], displacement) / T["O"]
+        return -total
 
     def extra_repr(self) -> str:
         s = self.settings

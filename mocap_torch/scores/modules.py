@@ -11,7 +11,8 @@ import math
 import torch
 from torch import nn
 
-from .functional import chamfer_score, orientation_score, pixel_score
+from .._checks import check_choice
+from .functional import PIXEL_FORMS, chamfer_score, orientation_score, pixel_score
 
 __all__ = ["PixelScore", "ChamferScore", "OrientationScore"]
 
@@ -28,10 +29,18 @@ class _Tempered(nn.Module):
 
 
 class PixelScore(_Tempered):
-    """P = I / (N + 1) per camera from the overlap sums; see :func:`~mocap_torch.scores.functional.pixel_score`."""
+    """P = I / (N + 1) per camera from the overlap sums (or another ``form``); see :func:`~mocap_torch.scores.functional.pixel_score`."""
+
+    def __init__(self, temperature: float, form: str = "paper"):
+        super().__init__(temperature)
+        check_choice(form, PIXEL_FORMS, "form")
+        self.form = form
 
     def forward(self, inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor) -> torch.Tensor:
-        return pixel_score(inter, area, silhouette_area)
+        return pixel_score(inter, area, silhouette_area, form=self.form)
+
+    def extra_repr(self) -> str:
+        return f"temperature={self.temperature}, form={self.form!r}"
 
 
 class ChamferScore(_Tempered):

@@ -20,6 +20,7 @@
   <link name="rthigh"/>
   <link name="rshin"/>
   <link name="rfoot"/>
+  <link name="chest"/>
   <link name="lshoulder_flex_link"/>
   <link name="lshoulder_abd_link"/>
   <link name="luarm"/>
@@ -154,10 +155,15 @@
     <axis xyz="0 -1 0"/>
     <limit lower="-0.6" upper="0.8" velocity="8" effort="0"/>
   </joint>
-  <joint name="lshoulder_flex" type="revolute">
+  <joint name="chest" type="fixed">
     <parent link="pelvis"/>
+    <child link="chest"/>
+    <origin xyz="0 0 0.47" rpy="0 0 0"/>
+  </joint>
+  <joint name="lshoulder_flex" type="revolute">
+    <parent link="chest"/>
     <child link="lshoulder_flex_link"/>
-    <origin xyz="0 0.19 0.47" rpy="0 0 0"/>
+    <origin xyz="0 0.19 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1" upper="3" velocity="7" effort="0"/>
   </joint>
@@ -183,9 +189,9 @@
     <limit lower="0" upper="2.6" velocity="8" effort="0"/>
   </joint>
   <joint name="rshoulder_flex" type="revolute">
-    <parent link="pelvis"/>
+    <parent link="chest"/>
     <child link="rshoulder_flex_link"/>
-    <origin xyz="0 -0.19 0.47" rpy="0 0 0"/>
+    <origin xyz="0 -0.19 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-1" upper="3" velocity="7" effort="0"/>
   </joint>
@@ -210,7 +216,6 @@
     <axis xyz="0 -1 0"/>
     <limit lower="0" upper="2.6" velocity="8" effort="0"/>
   </joint>
-  <mocap_body standing_height="0.93"/>
   <mocap_capsule name="torso" link="pelvis" start="0 0 0.02" end="0 0 0.46" radius_start="0.13" radius_end="0.15"/>
   <mocap_capsule name="head" link="head" start="0 0 0.1" end="0 0 0.165" radius_start="0.085" radius_end="0.095"/>
   <mocap_marker name="Pelvis" link="pelvis" xyz="0 0 0"/>
@@ -238,4 +243,12 @@
   <mocap_marker name="RShoulder" link="ruarm" xyz="0 0 0"/>
   <mocap_marker name="RElbow" link="rfarm" xyz="0 0 0"/>
   <mocap_marker name="RWrist" link="rfarm" xyz="0 0 -0.26"/>
+  <mocap_segment name="trunk" links="pelvis" axis="z"/>
+  <mocap_segment name="hip_width" links="pelvis" axis="y"/>
+  <mocap_segment name="thigh" links="lthigh rthigh" axis="z"/>
+  <mocap_segment name="shin" links="lshin rshin" axis="z"/>
+  <mocap_segment name="head" links="head" axis="z"/>
+  <mocap_segment name="shoulder_width" links="chest" axis="y"/>
+  <mocap_segment name="upper_arm" links="luarm ruarm" axis="z"/>
+  <mocap_segment name="forearm" links="lfarm rfarm" axis="z"/>
 </robot>

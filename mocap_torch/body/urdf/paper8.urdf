@@ -6,6 +6,7 @@
   <link name="root_y"/>
   <link name="root_z"/>
   <link name="pelvis"/>
+  <link name="head"/>
   <link name="lthigh"/>
   <link name="lshin"/>
   <link name="rthigh"/>
@@ -38,6 +39,11 @@
     <axis xyz="0 0 1"/>
     <limit lower="-10000" upper="10000" velocity="4" effort="0"/>
   </joint>
+  <joint name="neck" type="fixed">
+    <parent link="pelvis"/>
+    <child link="head"/>
+    <origin xyz="0 0 0.52" rpy="0 0 0"/>
+  </joint>
   <joint name="lhip_flex" type="revolute">
     <parent link="pelvis"/>
     <child link="lthigh"/>
@@ -66,12 +72,11 @@
     <axis xyz="0 1 0"/>
     <limit lower="0" upper="2.5" velocity="9" effort="0"/>
   </joint>
-  <mocap_body standing_height="0.93"/>
   <mocap_capsule name="torso" link="pelvis" start="0 0 0.02" end="0 0 0.46" radius_start="0.13" radius_end="0.15"/>
-  <mocap_capsule name="head" link="pelvis" start="0 0 0.62" end="0 0 0.685" radius_start="0.085" radius_end="0.095"/>
+  <mocap_capsule name="head" link="head" start="0 0 0.1" end="0 0 0.165" radius_start="0.085" radius_end="0.095"/>
   <mocap_marker name="Pelvis" link="pelvis" xyz="0 0 0"/>
   <mocap_marker name="Neck" link="pelvis" xyz="0 0 0.52"/>
-  <mocap_marker name="Head" link="pelvis" xyz="0 0 0.78"/>
+  <mocap_marker name="Head" link="head" xyz="0 0 0.26"/>
   <mocap_capsule name="LThigh" link="lthigh" start="0 0 -0.02" end="0 0 -0.4" radius_start="0.085" radius_end="0.055"/>
   <mocap_capsule name="LShin" link="lshin" start="0 0 -0.03" end="0 0 -0.4" radius_start="0.055" radius_end="0.04"/>
   <mocap_capsule name="LFoot" link="lshin" start="-0.03 0 -0.465" end="0.17 0 -0.47" radius_start="0.04" radius_end="0.035"/>
@@ -84,4 +89,9 @@
   <mocap_marker name="RHip" link="rthigh" xyz="0 0 0"/>
   <mocap_marker name="RKnee" link="rshin" xyz="0 0 0"/>
   <mocap_marker name="RAnkle" link="rshin" xyz="0 0 -0.43"/>
+  <mocap_segment name="trunk" links="pelvis" axis="z"/>
+  <mocap_segment name="hip_width" links="pelvis" axis="y"/>
+  <mocap_segment name="thigh" links="lthigh rthigh" axis="z"/>
+  <mocap_segment name="shin" links="lshin rshin" axis="z"/>
+  <mocap_segment name="head" links="head" axis="z"/>
 </robot>

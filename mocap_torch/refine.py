@@ -1,0 +1,217 @@
+"""Gradient steps through the differentiable scores: a frame's pose, and the subject's body shape.
+
+The particle filter finds the basin; a few steps of a ``torch.optim``
+optimiser on the fused negative log score
+(:meth:`~mocap_torch.scores.Likelihood.objective`: P, C and O with bilinear
+lookups) descend to the bottom of it (after Gall et al., "Optimization and
+filtering for human motion capture", IJCV 2010). One machinery serves both
+uses:
+
+- :func:`refine_poses`: candidates ``(K, D)`` of one frame, batched, each
+  moved within the joint limits (projected after every step), optionally
+  tied to the previous frame's pose;
+- :func:`fit_shape`: the body's segment lengths and girth together with the
+  poses of a few frames spread over the first seconds, starting from the
+  filter's estimates (:class:`~mocap_torch.body.BodyModel` ``shape``).
+
+Steps are taken in units of each degree of freedom's largest change in one
+frame (its speed / fps), so one step size fits metres and radians alike.
+Silhouettes are smoothed (``blur`` px) for the gradients only: a binary
+silhouette has a gradient within a pixel of its outline, a smoothed one a few
+pixels out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from ._checks import check_choice, check_positive
+from .scores import FrameMaps, Likelihood
+
+__all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit"]
+
+REFINE_MODES = ("none", "estimate", "topk")
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """How a frame's estimate is refined.
+
+    Attributes:
+        mode: ``"none"``; ``"estimate"``: the frame's estimate; ``"topk"``: the
+            ``k`` best particles, the best refined one becoming the estimate.
+        steps: optimiser steps per frame.
+        step_size: Adam's learning rate, in max per-frame steps of each degree of freedom.
+        k: candidates refined with ``"topk"``.
+        prior: weight of the tie to the previous frame's pose,
+            ``prior * sum(((q - q_prev) / max_step) ** 2)`` (0: none).
+        blur: standard deviation (px) of the silhouette smoothing for the gradients (0: the binary silhouette).
+    """
+
+    mode: str = "none"
+    steps: int = 5
+    step_size: float = 0.3
+    k: int = 4
+    prior: float = 0.0
+    blur: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_choice(self.mode, REFINE_MODES, "mode")
+        check_positive(self.steps, "steps", integer=True)
+        check_positive(self.step_size, "step_size")
+        check_positive(self.k, "k", integer=True)
+        for name in ("prior", "blur"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be >= 0, got {v!r}")
+
+
+def smooth_silhouette(silhouette: torch.Tensor, sigma: float) -> torch.Tensor:
+    """``silhouette (V, 1, H, W)`` blurred by a separable Gaussian of ``sigma`` px (itself when 0)."""
+    if sigma <= 0:
+        return silhouette
+    r = max(1, int(math.ceil(3 * sigma)))
+    x = torch.arange(-r, r + 1, dtype=silhouette.dtype, device=silhouette.device)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    out = F.conv2d(F.pad(silhouette, (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1))
+    return F.conv2d(F.pad(out, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1))
+
+
+def _project(body, q: torch.Tensor) -> torch.Tensor:
+    """Poses into the joint limits (the projection after each step)."""
+    return body.clamp(q)
+
+
+def refine_poses(
+    likelihood: Likelihood,
+    q0: torch.Tensor,
+    maps: FrameMaps,
+    unit: torch.Tensor,
+    settings: RefineSettings,
+    previous: torch.Tensor | None = None,
+    displacement: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Refine candidate poses ``(K, D)`` of one frame; returns ``(poses (K, D), objective (K,))``.
+
+    Args:
+        unit: ``(D,)`` the step unit of each degree of freedom (its max change in one frame).
+        previous: ``(D,)`` the previous frame's pose, for ``settings.prior``.
+        displacement: the orientation pseudo-observation's displacement (O).
+
+    A candidate keeps its starting pose where the steps did not lower its
+    objective (on the frame's own silhouette, not the smoothed one).
+    """
+    body = likelihood.body
+    sil = smooth_silhouette(maps.silhouette, settings.blur)
+    q0 = q0.detach()
+    u = torch.zeros_like(q0, requires_grad=True)
+    opt = torch.optim.Adam([u], lr=settings.step_size)
+
+    def loss_of(q, silhouette=None):
+        loss = likelihood.objective(q, maps, displacement=displacement, silhouette=silhouette)
+        if settings.prior > 0 and previous is not None:
+            loss = loss + settings.prior * (((q - previous) / unit) ** 2).sum(1)
+        return loss
+
+    with torch.enable_grad():
+        for _ in range(settings.steps):
+            opt.zero_grad(set_to_none=True)
+            loss_of(q0 + u * unit, sil).sum().backward()
+            opt.step()
+            with torch.no_grad():  # back into the joint limits
+                u.copy_((_project(body, q0 + u * unit) - q0) / unit)
+    with torch.no_grad():
+        q = _project(body, q0 + u * unit)
+        before, after = loss_of(q0), loss_of(q)
+        better = after < before
+        return torch.where(better[:, None], q, q0), torch.where(better, after, before)
+
+
+@dataclass
+class ShapeFit:
+    """The result of :func:`fit_shape`.
+
+    Attributes:
+        shape: ``{segment: factor}`` for :meth:`~mocap_torch.body.BodyModel.set_shape`.
+        poses: ``(F, D)`` the frames' refined poses.
+        objective: the summed objective before and after.
+        lengths: the segment lengths (m) of the fitted shape (:meth:`~mocap_torch.body.BodyModel.segment_lengths`).
+    """
+
+    shape: dict
+    poses: torch.Tensor
+    objective: tuple[float, float]
+    lengths: dict
+
+
+def fit_shape(
+    likelihood: Likelihood,
+    poses: torch.Tensor,
+    maps: list[FrameMaps],
+    unit: torch.Tensor,
+    steps: int = 60,
+    step_size: float = 0.05,
+    pose_step_size: float = 0.3,
+    blur: float = 1.5,
+    spread: float = 0.15,
+    segments=None,
+    p_form: str = "xor",
+) -> ShapeFit:
+    """The body's proportions that best explain several frames, fitted together with their poses.
+
+    The factors (one per name of the body's ``shape_names``, or of
+    ``segments``) are ``exp(v)`` with ``v`` bounded to ``log(1 +- spread)``
+    around the body's current shape, optimised by Adam (``step_size``) on
+    the objective summed over the frames, while each frame's pose moves
+    (``pose_step_size`` in units of ``unit``) within the joint limits.
+
+    P takes the ``p_form`` ``"xor"`` (the mismatched pixels) here: the
+    paper's ``I / (N + 1)`` grows without bound as ``N`` shrinks in a camera
+    that sees little of the subject, which a fit of the body's size exploits
+    (it drove every girth to its bound in our trials).
+
+    Args:
+        poses: ``(F, D)`` starting poses (the filter's estimates of those frames).
+        maps: the ``F`` frames' maps.
+    """
+    body = likelihood.body
+    names = body.shape_names
+    free = torch.tensor([(segments is None or n in segments) for n in names], device=body.device)
+    base = torch.tensor([body.shape[n] for n in names], dtype=body.dtype, device=body.device)
+    lo, hi = math.log(1 - spread), math.log(1 + spread)
+    v = torch.zeros(len(names), dtype=body.dtype, device=body.device, requires_grad=True)
+    q0 = poses.detach().to(body.dtype)
+    u = torch.zeros_like(q0, requires_grad=True)
+    opt = torch.optim.Adam([{"params": [v], "lr": step_size}, {"params": [u], "lr": pose_step_size}])
+    sils = [smooth_silhouette(m.silhouette, blur) for m in maps]
+
+    def total(shape, q, smoothed):
+        return sum(
+            likelihood.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=s if smoothed else None, p_form=p_form).sum()
+            for i, (m, s) in enumerate(zip(maps, sils))
+        )
+
+    with torch.no_grad():
+        start = float(total(base, q0, False))
+    with torch.enable_grad():
+        for _ in range(steps):
+            opt.zero_grad(set_to_none=True)
+            shape = base * torch.exp(v * free)
+            total(shape, _project(body, q0 + u * unit), True).backward()
+            opt.step()
+            with torch.no_grad():
+                v.clamp_(lo, hi)
+                u.copy_((_project(body, q0 + u * unit) - q0) / unit)
+    with torch.no_grad():
+        shape = base * torch.exp(v * free)
+        q = _project(body, q0 + u * unit)
+        end = float(total(shape, q, False))
+        if end >= start:  # no better than where it started: keep the body as it was
+            shape, q, end = base, q0, start
+        fitted = {n: float(x) for n, x in zip(names, shape.tolist())}
+        return ShapeFit(fitted, q, (start, end), body.segment_lengths(shape))
