@@ -59,13 +59,21 @@ class SignalGuard:
         self._old: dict = {}
         self._defer = False
         self.pending: int | None = None
+        self.caught: int | None = None  # the last signal raised: :meth:`check` raises it again if code swallowed it
 
     def _handler(self, signum, frame):
         if self._defer and self.pending is None:
             self.pending = signum
             print(f"mocap-track: {signal.Signals(signum).name}: writing the results of the frames done first (again to abort)", file=sys.stderr)
             return
+        self.caught = signum
         raise Interrupted(signum)
+
+    def check(self) -> None:
+        """Raise a signal that arrived but was swallowed on the way (torch.compile falls back to eager on any
+        exception raised while it compiles, a KeyboardInterrupt included)."""
+        if self.caught is not None:
+            raise Interrupted(self.caught)
 
     def __enter__(self) -> "SignalGuard":
         if threading.current_thread() is threading.main_thread():

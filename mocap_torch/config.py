@@ -89,6 +89,9 @@ class CaptureConfig:
 class BodyConfig:
     name: str = "paper8"  # paper8 | full | a .urdf path
     height: Optional[float] = None  # None: scene.toml's subject height, else the reference 1.75 m
+    shape: str = "none"  # auto: fitted to the first seconds (>= 2 cameras seeing the subject) | none: the table scaled by height | a body_shape.json
+    shape_seconds: float = 2.0  # auto: the first seconds tracked to fit it
+    shape_frames: int = 8  # auto: frames spread over them that the fit uses
 
 
 @dataclass
@@ -188,6 +191,10 @@ def settings(cfg) -> TrackSettings:
         _build("", check_choice, value=name, allowed=BODY_MODELS, what="body")
     if body.get("height") is not None:
         _build("", check_positive, value=body["height"], what="body.height")
+    _build("body.", check_positive, value=body["shape_seconds"], what="shape_seconds")
+    _build("body.", check_positive, value=body["shape_frames"], what="shape_frames", integer=True)
+    if body["shape"] not in ("auto", "none") and not str(body["shape"]).endswith(".json"):
+        raise ConfigError(f"body.shape: choose auto, none or a body_shape.json file, got {body['shape']!r}")
     scores = _node(cfg, "scores")["name"]
     _build("scores: ", parse_scores, selection=scores)
     temperatures = _build("temperatures.", Temperatures, **_node(cfg, "temperatures"))

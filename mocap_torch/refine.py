@@ -23,7 +23,9 @@ pixels out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -87,6 +89,27 @@ def _project(body, q: torch.Tensor) -> torch.Tensor:
     return body.clamp(q)
 
 
+def _pose_loss(likelihood: Likelihood, q, maps: FrameMaps, silhouette, displacement, previous, unit, prior: float):
+    """The refinement's objective ``(K,)``: the fused negative log score, plus the tie to the previous pose."""
+    loss = likelihood.objective(q, maps, displacement=displacement, silhouette=silhouette)
+    if prior > 0 and previous is not None:
+        loss = loss + prior * (((q - previous) / unit) ** 2).sum(1)
+    return loss
+
+
+_COMPILED: dict = {}
+
+
+def _loss_function(compiled: bool):
+    """:func:`_pose_loss`, through ``torch.compile`` (forward and backward) when asked; eager if compiling fails."""
+    if not compiled:
+        return _pose_loss
+    fn = _COMPILED.get("pose")
+    if fn is None:
+        fn = _COMPILED["pose"] = torch.compile(_pose_loss, dynamic=False)
+    return fn
+
+
 def refine_poses(
     likelihood: Likelihood,
     q0: torch.Tensor,
@@ -104,30 +127,33 @@ def refine_poses(
         displacement: the orientation pseudo-observation's displacement (O).
 
     A candidate keeps its starting pose where the steps did not lower its
-    objective (on the frame's own silhouette, not the smoothed one).
+    objective (on the frame's own silhouette, not the smoothed one). With a
+    compiled likelihood, the objective and its gradient are compiled too.
     """
     body = likelihood.body
     sil = smooth_silhouette(maps.silhouette, settings.blur)
     q0 = q0.detach()
     u = torch.zeros_like(q0, requires_grad=True)
     opt = torch.optim.Adam([u], lr=settings.step_size)
-
-    def loss_of(q, silhouette=None):
-        loss = likelihood.objective(q, maps, displacement=displacement, silhouette=silhouette)
-        if settings.prior > 0 and previous is not None:
-            loss = loss + settings.prior * (((q - previous) / unit) ** 2).sum(1)
-        return loss
-
+    loss_fn = _loss_function(likelihood.compiled)
+    args = (displacement, previous, unit, float(settings.prior))
     with torch.enable_grad():
         for _ in range(settings.steps):
             opt.zero_grad(set_to_none=True)
-            loss_of(q0 + u * unit, sil).sum().backward()
+            q = q0 + u * unit
+            try:
+                loss = loss_fn(likelihood, q, maps, sil, *args)
+            except Exception as e:  # a compile error surfaces at the first call: go on eager
+                warnings.warn(f"torch.compile of the refinement failed ({type(e).__name__}); it runs eager")
+                _COMPILED["pose"] = loss_fn = _pose_loss
+                loss = loss_fn(likelihood, q, maps, sil, *args)
+            loss.sum().backward()
             opt.step()
             with torch.no_grad():  # back into the joint limits
                 u.copy_((_project(body, q0 + u * unit) - q0) / unit)
     with torch.no_grad():
         q = _project(body, q0 + u * unit)
-        before, after = loss_of(q0), loss_of(q)
+        before, after = (loss_fn(likelihood, x, maps, maps.silhouette, *args) for x in (q0, q))
         better = after < before
         return torch.where(better[:, None], q, q0), torch.where(better, after, before)
 
@@ -139,14 +165,16 @@ class ShapeFit:
     Attributes:
         shape: ``{segment: factor}`` for :meth:`~mocap_torch.body.BodyModel.set_shape`.
         poses: ``(F, D)`` the frames' refined poses.
-        objective: the summed objective before and after.
+        objective: the fitted objective (per frame, plus the prior) before and after.
         lengths: the segment lengths (m) of the fitted shape (:meth:`~mocap_torch.body.BodyModel.segment_lengths`).
+        frames: the capture frames fitted (set by the caller that knows them).
     """
 
     shape: dict
     poses: torch.Tensor
     objective: tuple[float, float]
     lengths: dict
+    frames: tuple = ()
 
 
 def fit_shape(
@@ -154,63 +182,78 @@ def fit_shape(
     poses: torch.Tensor,
     maps: list[FrameMaps],
     unit: torch.Tensor,
-    steps: int = 60,
+    steps: int = 40,
     step_size: float = 0.05,
     pose_step_size: float = 0.3,
-    blur: float = 1.5,
-    spread: float = 0.15,
-    segments=None,
+    blur: float = 0.0,
+    spread: float = 0.2,
+    groups=(("thigh", "shin"), ("trunk",), ("upper_arm", "forearm")),
     p_form: str = "xor",
+    prior: float = 0.2,
+    lattice: tuple[int, int, int] = (10, 7, 10),
 ) -> ShapeFit:
     """The body's proportions that best explain several frames, fitted together with their poses.
 
-    The factors (one per name of the body's ``shape_names``, or of
-    ``segments``) are ``exp(v)`` with ``v`` bounded to ``log(1 +- spread)``
-    around the body's current shape, optimised by Adam (``step_size``) on
-    the objective summed over the frames, while each frame's pose moves
-    (``pose_step_size`` in units of ``unit``) within the joint limits.
+    The factors are ``exp(v)``, one ``v`` per group of ``groups`` (the
+    segments of a group share it; the others keep their factor), bounded to
+    ``log(1 +- spread)`` around the body's current shape, optimised by Adam (``step_size``) on
+    the objective averaged over the frames plus ``prior * sum((v / 0.1) ** 2)``
+    (people vary by about 10 % around the table), while each frame's pose
+    moves (``pose_step_size`` in units of ``unit``) within the joint limits.
 
     P takes the ``p_form`` ``"xor"`` (the mismatched pixels) here: the
     paper's ``I / (N + 1)`` grows without bound as ``N`` shrinks in a camera
     that sees little of the subject, which a fit of the body's size exploits
     (it drove every girth to its bound in our trials).
 
+    The overlap is read on a finer ``lattice`` (``n_along, n_across,
+    n_outline``) than the tracker's: an inner point counts its whole cell, so
+    a part can grow wider than the silhouette unnoticed until its outermost
+    points leave it (at 3 points across, 1.5 times too wide; at 7, 1.17).
+
     Args:
         poses: ``(F, D)`` starting poses (the filter's estimates of those frames).
         maps: the ``F`` frames' maps.
     """
     body = likelihood.body
+    likelihood = Likelihood(body, dataclasses.replace(likelihood.settings, n_along=lattice[0], n_across=lattice[1], n_outline=lattice[2]))
     names = body.shape_names
-    free = torch.tensor([(segments is None or n in segments) for n in names], device=body.device)
+    # each group of segments shares one factor; segments in no group keep theirs
+    member = torch.zeros(len(groups), len(names), dtype=body.dtype, device=body.device)
+    for g, group in enumerate(groups):
+        for n in group:
+            if n in names:
+                member[g, names.index(n)] = 1.0
     base = torch.tensor([body.shape[n] for n in names], dtype=body.dtype, device=body.device)
     lo, hi = math.log(1 - spread), math.log(1 + spread)
-    v = torch.zeros(len(names), dtype=body.dtype, device=body.device, requires_grad=True)
+    v = torch.zeros(len(groups), dtype=body.dtype, device=body.device, requires_grad=True)
     q0 = poses.detach().to(body.dtype)
     u = torch.zeros_like(q0, requires_grad=True)
     opt = torch.optim.Adam([{"params": [v], "lr": step_size}, {"params": [u], "lr": pose_step_size}])
     sils = [smooth_silhouette(m.silhouette, blur) for m in maps]
 
-    def total(shape, q, smoothed):
-        return sum(
+    def total(shape, q, smoothed, v):
+        data = sum(
             likelihood.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=s if smoothed else None, p_form=p_form).sum()
             for i, (m, s) in enumerate(zip(maps, sils))
         )
+        return data / len(maps) + prior * ((v / 0.1) ** 2).sum()
 
     with torch.no_grad():
-        start = float(total(base, q0, False))
+        start = float(total(base, q0, False, torch.zeros_like(v)))
     with torch.enable_grad():
         for _ in range(steps):
             opt.zero_grad(set_to_none=True)
-            shape = base * torch.exp(v * free)
-            total(shape, _project(body, q0 + u * unit), True).backward()
+            shape = base * torch.exp(v @ member)
+            total(shape, _project(body, q0 + u * unit), True, v).backward()
             opt.step()
             with torch.no_grad():
                 v.clamp_(lo, hi)
                 u.copy_((_project(body, q0 + u * unit) - q0) / unit)
     with torch.no_grad():
-        shape = base * torch.exp(v * free)
+        shape = base * torch.exp(v @ member)
         q = _project(body, q0 + u * unit)
-        end = float(total(shape, q, False))
+        end = float(total(shape, q, False, v))
         if end >= start:  # no better than where it started: keep the body as it was
             shape, q, end = base, q0, start
         fitted = {n: float(x) for n, x in zip(names, shape.tolist())}

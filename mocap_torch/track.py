@@ -38,6 +38,7 @@ from tqdm import tqdm
 from .bookkeeping import (
     STEADY_AFTER, SignalGuard, config_hash, discard_hydra_only, git_commit, is_complete, provenance, resume_command, steady_fps,
 )  # fmt: skip
+from .body import read_shape, write_shape
 from .calibcheck import check_capture
 from .capture import Trc, load_capture
 from .capture.prefetch import can_spawn, process_frames
@@ -127,6 +128,34 @@ def _background(s: TrackSettings, capture, device, out: Path):
     return bg
 
 
+def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path) -> dict | None:
+    """``body.shape``: fit the subject's proportions to the first seconds (``auto``), read them (a file), or keep the table (``none``).
+
+    Returns what ``run.json`` records (None for ``none``); ``auto`` writes ``body_shape.json``.
+    """
+    b = cfg.body
+    if b.shape == "none":
+        return None
+    if b.shape != "auto":
+        try:
+            tracker.body.set_shape(read_shape(os.path.expanduser(str(b.shape)), tracker.body))
+        except ValueError as e:
+            raise ConfigError(f"body.shape={b.shape}: {e}") from None
+        log.info("body shape: read from %s", b.shape)
+        return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths()}
+    t0 = time.perf_counter()
+    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True), frames=int(b.shape_frames))
+    seconds = time.perf_counter() - t0
+    if fit is None:
+        log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)
+        return {"fitted": False, "seconds": seconds}
+    record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds)
+    lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
+    log.info("body shape: fitted on %d frames of the first %d in %.1f s (body_shape.json): %s m", len(fit.frames), n, seconds, lengths)
+    return {"fitted": True, **record}
+
+
 def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard: SignalGuard, decode: str) -> dict:
     start = int(cfg.capture.start)
     if start >= capture.n_frames:
@@ -148,10 +177,13 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         calib_check = check_capture(
             capture, tracker.observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold), device=device, logger=log
         ).to_dict()
+    t_shape = time.perf_counter()
+    shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out)
+    t_shape = time.perf_counter() - t_shape
     frames = []
     names = list(capture.camera_names)
     skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
-    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0, "body_shape": t_shape}
     t_done: list[float] = []  # when each frame was finished
     at_steady: dict[str, float] = {}
     lik = tracker.likelihood
@@ -170,6 +202,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 per = skipped.setdefault(name, {})
                 per[why] = per.get(why, 0) + 1
             f = tracker.step(batch.images, batch.masks, batch.present, batch.index, (n for n, _ in batch.dropped))
+            guard.check()
             for k, v in f.timings.items():
                 t_stage[k] = t_stage.get(k, 0.0) + v
             frames.append(f)
@@ -240,6 +273,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
         "calibration_check": calib_check,
+        "body_shape": shape_record,
         "skipped_cameras": skipped_summary,
         "capture_warnings": list(capture.warnings),
     }

@@ -156,12 +156,13 @@ class Tracker:
             maps = self.maps(b.images, b.masks, b.present)
             res = self.filter.step(maps)
             if res.seen >= min_cameras and not res.reinitialised:
-                seen.append((maps, res.pose))
+                seen.append((maps, res.pose, b.index))
         self.reset()
         if len(seen) < 3:
             return None
         pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
         result = fit_shape(self.likelihood, torch.stack([seen[i][1] for i in pick]), [seen[i][0] for i in pick], self.filter.step_size, **fit)
+        result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
         return result
 

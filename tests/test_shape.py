@@ -1,0 +1,75 @@
+"""The subject's body shape: factors that change lengths, their file, and the fit that recovers them."""
+
+import json
+
+import pytest
+import torch
+
+from _synthetic import maps_for, room_cameras, walk
+from mocap_torch.body import load_body, read_shape, write_shape
+from mocap_torch.refine import fit_shape
+from mocap_torch.scores import Likelihood
+
+
+def test_factors_scale_their_segments():
+    ref = load_body("full")
+    body = load_body("full", shape={"thigh": 1.1, "forearm": 0.9, "girth": 1.2})
+    a, b = ref.segment_lengths(), body.segment_lengths()
+    assert b["thigh"] == pytest.approx(1.1 * a["thigh"], rel=1e-5)
+    assert b["forearm"] == pytest.approx(0.9 * a["forearm"], rel=1e-5)
+    assert b["shin"] == pytest.approx(a["shin"], rel=1e-6) and b["trunk"] == pytest.approx(a["trunk"], rel=1e-6)
+    assert torch.allclose(body.radii, 1.2 * ref.radii)
+    # the standing height follows the legs: the feet stay on the floor
+    assert load_body("full", shape={"thigh": 1.1}).standing_height == pytest.approx(ref.standing_height + 0.1 * a["thigh"], abs=1e-4)
+    with pytest.raises(ValueError, match="unknown body segments"):
+        load_body("paper8", shape={"forearm": 1.1})  # paper8 has no arms
+    with pytest.raises(ValueError, match="between 0.5 and 2"):
+        load_body("paper8", shape={"thigh": 3.0})
+
+
+def test_shape_is_differentiable_and_set_in_place():
+    body = load_body("paper8")
+    s = torch.ones(len(body.shape_names), requires_grad=True)
+    body(body.zero_pose(2), shape=s).joints[:, body.joint_names.index("LAnkle"), 2].sum().backward()
+    g = dict(zip(body.shape_names, s.grad.tolist()))
+    assert g["thigh"] < 0 and g["shin"] < 0 and g["trunk"] == 0  # longer legs put the ankle lower
+    radii = body.radii
+    body.set_shape({"girth": 1.1})
+    assert body.radii is radii and float(body.radii[0, 0]) == pytest.approx(0.13 * 1.1, rel=1e-5)
+
+
+def test_shape_file_round_trip(tmp_path):
+    body = load_body("paper8", height=1.8, shape={"thigh": 1.05, "trunk": 0.95})
+    rec = write_shape(tmp_path / "body_shape.json", body, [0, 5], (10.0, 8.0), 1.5)
+    assert rec["lengths_m"]["thigh"] == pytest.approx(body.segment_lengths()["thigh"], abs=1e-5)
+    other = load_body("paper8", height=1.8)
+    other.set_shape(read_shape(tmp_path / "body_shape.json", other))
+    assert other.segment_lengths() == pytest.approx(body.segment_lengths(), abs=1e-4)
+    with pytest.raises(ValueError, match="full"):
+        read_shape(tmp_path / "body_shape.json", load_body("full"))
+    (tmp_path / "bad.json").write_text(json.dumps({"model": "paper8", "shape": {"thigh": "x"}}))
+    with pytest.raises(ValueError, match="bad.json"):
+        read_shape(tmp_path / "bad.json", other)
+
+
+def test_fit_recovers_leg_and_trunk_lengths():
+    """A subject drawn by our own rasteriser with longer legs and a shorter trunk: the fit finds them from the table.
+
+    The thigh/shin split, the hip width and the girth are not fitted (see fit_shape): silhouettes
+    at 320x240 do not tell them apart; legs and trunk are what put the joints.
+    """
+    torch.set_num_threads(1)
+    truth = {"thigh": 1.07, "shin": 1.07, "trunk": 0.93}
+    subject = load_body("paper8", shape=truth)
+    cams = room_cameras(320, 240)
+    q = walk(load_body("paper8"), 40)[::5].clone()
+    q[:, 2] = subject.standing_height - 0.02
+    maps = [maps_for(subject, q[i : i + 1], cams) for i in range(len(q))]
+    model = load_body("paper8")
+    q0 = q.clone()
+    q0[:, 2] = model.standing_height - 0.02  # the filter's estimate of a body it thinks is shorter
+    fit = fit_shape(Likelihood(model, scores="PC"), q0, maps, model.max_step(30.0), prior=0.0)
+    assert fit.objective[1] < fit.objective[0]
+    for name in truth:  # within 2.5 % (the table is 7 % off)
+        assert fit.shape[name] == pytest.approx(truth[name], rel=0.025), fit.shape
+    assert fit.lengths["thigh"] == pytest.approx(subject.segment_lengths()["thigh"], rel=0.025)
