@@ -33,6 +33,7 @@ from .observe import ObservationModel
 from .refine import ShapeFit, fit_shape
 from .render.occluders import obstacle_depth
 from .scores import FrameMaps, Likelihood
+from .uncertainty import factor_spread, joint_factors
 
 __all__ = ["Tracker", "TrackedFrame", "FLAGS"]
 
@@ -55,7 +56,10 @@ class TrackedFrame:
         flag: ``ok``; ``weak`` (the model explains the silhouettes poorly);
             ``unseen`` (fewer than two cameras see the subject); ``reinit``.
         cameras_skipped: the cameras absent from this frame (missing, blank, unreadable).
-        timings: seconds per stage (``observations``, ``diffusion``, ``likelihood``, ``init``).
+        timings: seconds per stage (``observations``, ``diffusion``, ``likelihood``, ``init``, ``spread``).
+        spread_cm: ``(J,)`` per joint the weighted standard deviation (cm) of its position over the
+            particles at the weighting of the joint's own factor (:func:`~mocap_torch.uncertainty.factor_spread`),
+            on the CPU; None where it was not computed.
     """
 
     index: int
@@ -69,6 +73,7 @@ class TrackedFrame:
     flag: str
     cameras_skipped: tuple[str, ...] = ()
     timings: dict = field(default_factory=dict)
+    spread_cm: torch.Tensor | None = None
 
 
 class Tracker:
@@ -89,6 +94,7 @@ class Tracker:
         self.cameras = cameras
         self.obstacles = tuple(obstacles or ())
         self._scaled: tuple | None = None  # (cameras at the maps' resolution, occluder depth)
+        self._owners: torch.Tensor | None = None  # each joint's own factor (uncertainty.joint_factors)
         self.frames = 0
 
     @classmethod
@@ -174,10 +180,14 @@ class Tracker:
         pose = res.pose
         joints = self.body.joints(pose[None])[0]
         flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
-        timings = {"observations": t1 - t0, **res.timings}
+        t2 = time.perf_counter()
+        if self._owners is None:
+            self._owners = joint_factors(self.body)
+        spread = factor_spread(self.body, self.filter.stages, self._owners)  # the particles' spread per joint, cm
+        timings = {"observations": t1 - t0, **res.timings, "spread": time.perf_counter() - t2}
         out = TrackedFrame(
             self.frames if index is None else int(index), pose.cpu(), joints.cpu(), res.fit, res.ess, res.seen,
-            res.reinitialised, res.turned, flag, tuple(skipped), timings,
+            res.reinitialised, res.turned, flag, tuple(skipped), timings, spread.cpu(),
         )  # fmt: skip
         self.frames += 1
         return out

@@ -268,6 +268,7 @@ class FactoredFilter:
         self.particles: torch.Tensor | None = None
         self.log_w: torch.Tensor | None = None
         self.history: list[torch.Tensor] = []  # past estimates (D,)
+        self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
 
     # ------------------------------------------------------------ state
@@ -346,6 +347,7 @@ class FactoredFilter:
         passes = cfg.init_passes if reinit else 1
         for k in range(passes):
             step = self.step_size * float(passes - k)
+            self.stages = []
             for i, factor in enumerate(self.body.factors):
                 for j, dofs in enumerate(self.diffusion.stages(factor.dofs)):
                     t0 = time.perf_counter()
@@ -360,6 +362,7 @@ class FactoredFilter:
                             q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search)])
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
+                    self.stages.append((i, q, lw))
                     t_diff += t1 - t0
                     t_lik += time.perf_counter() - t1
         self.particles, self.log_w = q, lw
