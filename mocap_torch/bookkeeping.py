@@ -108,9 +108,12 @@ def resume_command(next_start: int, remaining: int | None, out: Path) -> str:
 def config_hash(cfg) -> str:
     """A hash of everything that decides a run's result (the config without output and launcher settings)."""
     d = OmegaConf.to_container(cfg, resolve=True)
+    o = d.get("output") or {}
     for k in ("output", "hydra", "check"):  # what is written and checked, not what is computed
         d.pop(k, None)
     d.get("device", {}).pop("threads", None)
+    if o.get("smooth", "none") != "none":  # smoothing changes trajectory.trc; left out when off, so older runs keep their hash
+        d["output.smooth"] = {k: o.get(k) for k in ("smooth", "smooth_cutoff", "smooth_order")}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -34,8 +34,9 @@ from .body import BODY_MODELS
 from .filter import AdaptiveDiffusion, FilterSettings, StaticDiffusion
 from .observe import ObserveSettings
 from .scores import LikelihoodSettings, Temperatures, parse_scores
+from .smooth import SmoothSettings
 
-__all__ = ["TrackConfig", "TrackSettings", "register", "settings", "validate", "ConfigError", "mirror", "DIFFUSION_NODES"]
+__all__ = ["TrackConfig", "TrackSettings", "register", "settings", "validate", "ConfigError", "mirror", "DIFFUSION_NODES", "smoothing"]
 
 PRESETS = ("home", "occlusion", "open")
 DIFFUSION_NODES = {"adaptive": AdaptiveDiffusion, "static": StaticDiffusion}
@@ -108,6 +109,9 @@ class OutputConfig:
     video: bool = False  # overlay.mp4: the model over the four views, every frame
     plots: bool = True
     progress: bool = True
+    smooth: str = "none"  # none | butterworth: zero-lag low-pass of trajectory.trc (trajectory_raw.trc keeps the tracked one); mocap_torch.smooth
+    smooth_cutoff: float = 6.0  # Hz, the Butterworth's cut-off (below half the frame rate)
+    smooth_order: int = 4  # order of the whole zero-lag filter (even: half of it forwards, half backwards)
 
 
 @dataclass
@@ -202,6 +206,13 @@ def settings(cfg) -> TrackSettings:
     return TrackSettings(name, body.get("height"), likelihood, diffusion, filt, obs, compile_, profile)
 
 
+def smoothing(cfg) -> SmoothSettings:
+    """The ``output.smooth*`` keys as :class:`~mocap_torch.smooth.SmoothSettings` (defaults for a config saved before they existed)."""
+    o = cfg.output
+    kw = {k: o[k] for k in ("smooth", "smooth_cutoff", "smooth_order") if k in o}
+    return _build("output.", SmoothSettings, **kw)
+
+
 def validate(cfg) -> TrackSettings:
     """Check every value of a composed track config; returns its :func:`settings`, raises :class:`ConfigError` naming the key."""
     out = settings(cfg)
@@ -219,6 +230,7 @@ def validate(cfg) -> TrackSettings:
         _build("device.", check_positive, value=cfg.device.threads, what="threads", integer=True)
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")
+    smoothing(cfg)
     ck = getattr(cfg, "check", None)  # None: a config saved before the check existed
     if ck is not None:
         _build("check.", check_positive, value=ck.calibration_frames, what="calibration_frames", integer=True)
