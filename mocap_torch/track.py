@@ -41,13 +41,14 @@ from .bookkeeping import (
 from .calibcheck import check_capture
 from .capture import Trc, load_capture
 from .capture.prefetch import can_spawn, process_frames
-from .config import ConfigError, TrackSettings, register, validate
+from .config import ConfigError, TrackSettings, register, smoothing, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
 from .observe import estimate_capture_background
 from .outputs import RunWriter, write_background, write_json
 from .paths import config_dir
 from .scores import allow_recompiles
+from .smooth import smooth_trajectory
 from .synth import cached_scene, default_scene
 from .tracker import Tracker
 
@@ -109,6 +110,10 @@ def run(cfg, out_dir: str | Path) -> dict:
     path = resolve_capture(cfg)
     capture = load_capture(path)  # every check of the folder, before anything is written
     try:
+        try:
+            smoothing(cfg).check_rate(capture.fps)
+        except ValueError as e:
+            raise ConfigError(f"output.{e}") from None
         with SignalGuard() as guard:
             return _track(cfg, settings, capture, path, out, device, guard, decode)
     finally:
@@ -198,15 +203,22 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         raise RuntimeError("no frame was tracked")
     guard.defer()  # a signal now waits until the results are written
     F = len(frames)
-    J = np.stack([f.joints.numpy() for f in frames]).astype(np.float64)
+    J = np.stack([f.joints.numpy() for f in frames]).astype(np.float64)  # as tracked
+    smooth = smoothing(cfg)
+    sm = smooth_trajectory(
+        J, capture.fps, smooth, unseen=np.array([f.flag == "unseen" for f in frames]),
+        restart=np.array([f.reinitialised for f in frames]), index=np.array([f.index for f in frames]),
+    )  # fmt: skip
     try:  # the trajectory first: it is what an interrupted run must not lose
-        writer.trajectory(J, start)
+        writer.trajectory(sm.joints, start)
+        if smooth.smooth != "none":
+            writer.trajectory(J, start, "trajectory_raw.trc")
     finally:
         writer.close_video()
     elapsed = time.perf_counter() - t_begin
     for k, v in lik.timings.items():
         t_stage[f"likelihood.{k}"] = v
-    writer.results(J, frames)
+    writer.results(sm.joints, frames, sm.status)
     tracked_fps = F / elapsed
     skipped_summary = {n: {"frames": sum(skipped[n].values()), **skipped[n]} for n in names if n in skipped}
     fps_steady = steady_fps(t_done)
@@ -221,9 +233,14 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         occ = [(x.start - start, x.end - start) for x in capture.scene.occlusions if x.end > start and x.start < stop]
         sub = truth.select(truth.names)
         sub = Trc(sub.names, sub.xyz[start : start + F], sub.rate, sub.frame_numbers[start : start + F], sub.times[start : start + F])
-        metrics = evaluate(J, list(tracker.body.joint_names), sub, cams.to("cpu"), occ, capture.fps)
+        metrics = evaluate(sm.joints, list(tracker.body.joint_names), sub, cams.to("cpu"), occ, capture.fps)  # trajectory.trc's
         per_frame = metrics.pop("per_frame")
         metrics.update(fps=tracked_fps, fps_steady=fps_steady, frames=F)
+        if smooth.smooth != "none":  # the tracked trajectory's (trajectory_raw.trc), to measure what smoothing did
+            raw = evaluate(J, list(tracker.body.joint_names), sub, cams.to("cpu"), occ, capture.fps)
+            raw.pop("per_frame")
+            metrics["raw"] = raw
+        metrics["smoothing"] = sm.summary(start)
         metrics["occlusions"] = [list(x) for x in occ]
         writer.metrics(metrics, per_frame, start, occ)
         summary["metrics"] = metrics
@@ -240,6 +257,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
         "calibration_check": calib_check,
+        "smoothing": sm.summary(start),
         "skipped_cameras": skipped_summary,
         "capture_warnings": list(capture.warnings),
     }
@@ -249,6 +267,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         summary["signal"] = int(late)
     text = summarise(metrics) if metrics else f"frames: {F}  speed: {tracked_fps:.1f} frames/s (no ground truth)"
     print(f"\nmocap-track: {path}\n{text}")
+    if smooth.smooth != "none":
+        print(_smoothing_text(sm.summary(start), metrics))
     if skipped_summary:
         print(_skipped_text(skipped_summary, F))
     print(f"results in {out}")
@@ -259,6 +279,20 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             f"  {resume_command(start + F, remaining, out)}"
         )
     return summary
+
+
+def _smoothing_text(s: dict, metrics: dict | None) -> str:
+    """``smoothing: butterworth 6 Hz, order 4: 148 frames in 2 runs, 2 frames unseen left empty; raw ...``."""
+    text = f"smoothing: {s['method']} {s['cutoff_hz']:g} Hz, order {s['order']}: {s['frames_smoothed']} frames in {len(s['runs'])} run{'' if len(s['runs']) == 1 else 's'}"
+    if s["short_runs_left_raw"]:
+        text += f", {s['frames_raw']} frames of runs too short ({s['padding_frames']} frames or fewer) left raw"
+    if s["frames_empty"]:
+        text += f", {s['frames_empty']} frames unseen or missing left empty"
+    raw = (metrics or {}).get("raw")
+    if raw:
+        cells = [raw["joints_cm"].get(j, {}).get("mean") for j in ("Pelvis", "LKnee", "LAnkle")]
+        text += "; before smoothing (trajectory_raw.trc) 3D cm mean Pelvis/LKnee/LAnkle " + " / ".join("-" if c is None else f"{c:.1f}" for c in cells)
+    return text
 
 
 def _skipped_text(skipped: dict, frames: int) -> str:

@@ -40,7 +40,7 @@ def tracked(scene, tmp_path_factory):
 
 def test_outputs(tracked):
     out, summary = tracked
-    for name in ("trajectory.trc", "trajectory.c3d", "overlay.mp4", "states.csv", "metrics.json", "errors.csv", "error_over_time.png", "run.json"):
+    for name in ("trajectory.trc", "trajectory.c3d", "overlay.mp4", "states.csv", "uncertainty.csv", "metrics.json", "errors.csv", "error_over_time.png", "run.json"):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "overlays").iterdir()) == ["frame_000000.png", "frame_000020.png", "frame_000040.png"]
     trc = read_trc(out / "trajectory.trc")
@@ -55,7 +55,11 @@ def test_outputs(tracked):
     info = json.loads((out / "run.json").read_text())
     assert info["seed"] == 0 and info["version"] and info["complete"]
     states = (out / "states.csv").read_text().splitlines()
-    assert len(states) == FRAMES + 1 and states[0].endswith("flag")
+    assert len(states) == FRAMES + 1 and states[0].endswith("flag,spread_cm,spread_max_cm,spread_max_joint,trajectory")
+    assert all(r.endswith(",raw") for r in states[1:])  # output.smooth=none: trajectory.trc as tracked
+    assert not (out / "trajectory_raw.trc").exists() and m["smoothing"] == {"method": "none"} and "raw" not in m
+    unc = (out / "uncertainty.csv").read_text().splitlines()
+    assert unc[0] == "frame,time," + ",".join(f"{n}_cm" for n in trc.names) and len(unc) == FRAMES + 1
 
 
 def test_c3d_and_video_open_in_the_usual_tools(tracked):

@@ -2,8 +2,10 @@
 
 | file | what |
 | --- | --- |
-| ``trajectory.trc``, ``trajectory.c3d`` | the tracked joints (metres; millimetres in the C3D) |
-| ``states.csv`` | per frame the pose, fit, ESS, cameras, flags |
+| ``trajectory.trc``, ``trajectory.c3d`` | the tracked joints (metres; millimetres in the C3D), smoothed with ``output.smooth`` |
+| ``trajectory_raw.trc`` | with ``output.smooth``: the joints as tracked |
+| ``uncertainty.csv`` | per frame and joint the particles' spread (cm) |
+| ``states.csv`` | per frame the pose, fit, ESS, cameras, flags, spread, what the trajectory holds |
 | ``metrics.json``, ``errors.csv``, ``error_over_time.png`` | with ground truth: errors and recovery |
 | ``overlays/frame_*.png``, ``overlay.mp4`` | the model over the views |
 | ``background/<cam>.png`` | the plates estimated when the capture has none |
@@ -21,7 +23,7 @@ from ..capture._io import atomic_write
 from ..capture.c3d_io import write_c3d
 from .overlay import VideoWriter, write_overlay
 from .plots import plot_errors
-from .tables import write_errors, write_json, write_states
+from .tables import write_errors, write_json, write_states, write_uncertainty
 
 __all__ = ["RunWriter", "write_background"]
 
@@ -74,10 +76,11 @@ class RunWriter:
             return None
         return np.stack([t.xyz[index, t.index(n)] if n in t.names else np.full(3, np.nan) for n in self.body.joint_names])
 
-    def trajectory(self, joints: np.ndarray, start: int) -> None:
-        """``trajectory.trc`` of joints ``(F, J, 3)`` from capture frame ``start``; the first thing written at the end."""
+    def trajectory(self, joints: np.ndarray, start: int, name: str = "trajectory.trc") -> None:
+        """``trajectory.trc`` (or ``name``) of joints ``(F, J, 3)`` (NaN: empty fields) from capture frame ``start``;
+        the first thing written at the end."""
         frame_numbers = np.arange(start, start + joints.shape[0]) + 1
-        write_trc(self.folder / "trajectory.trc", Trc(list(self.body.joint_names), joints, self.fps, frame_numbers, (frame_numbers - 1) / self.fps))
+        write_trc(self.folder / name, Trc(list(self.body.joint_names), joints, self.fps, frame_numbers, (frame_numbers - 1) / self.fps))
 
     def close_video(self) -> None:
         if self.video is not None:
@@ -88,10 +91,13 @@ class RunWriter:
         if self.video is not None:
             self.video.abort()
 
-    def results(self, joints: np.ndarray, frames) -> None:
-        """``trajectory.c3d`` and ``states.csv`` of the tracked frames (:class:`~mocap_torch.tracker.TrackedFrame`)."""
-        write_c3d(self.folder / "trajectory.c3d", list(self.body.joint_names), joints, self.fps)
-        write_states(self.folder / "states.csv", self.body.dof_names, frames, self.fps)
+    def results(self, joints: np.ndarray, frames, trajectory=None) -> None:
+        """``trajectory.c3d`` (of ``joints``, the trajectory.trc's), ``states.csv`` and ``uncertainty.csv`` of the tracked
+        frames (:class:`~mocap_torch.tracker.TrackedFrame`); ``trajectory (F,)``: what trajectory.trc holds per frame."""
+        names = list(self.body.joint_names)
+        write_c3d(self.folder / "trajectory.c3d", names, joints, self.fps)
+        write_states(self.folder / "states.csv", self.body.dof_names, frames, self.fps, names, trajectory)
+        write_uncertainty(self.folder / "uncertainty.csv", names, frames, self.fps)
 
     def metrics(self, metrics: dict, per_frame: dict, start: int, occlusions) -> None:
         """``metrics.json``, ``errors.csv`` and (with ``plots``) ``error_over_time.png``."""
