@@ -85,16 +85,21 @@ def factor_spread(body, stages, owners: torch.Tensor) -> torch.Tensor:
     last = {}
     for i, q, lw in stages:
         last[int(i)] = (q, lw)
-    need = sorted(set(int(o) for o in owners.tolist()) & set(last))
-    if len(need) < len(set(owners.tolist())):
-        raise ValueError(f"the stages hold factors {sorted(last)}, the joints need {sorted(set(owners.tolist()))}")
+    need = sorted(set(int(o) for o in owners.tolist()))
+    missing = [i for i in need if i not in last]
+    if missing:
+        raise ValueError(f"the stages hold factors {sorted(last)}, the joints need {need}")
     qs = [last[i][0] for i in need]
-    x = body.joints(torch.cat(qs)).split([q.shape[0] for q in qs])  # (P_i, J, 3) per factor
-    out = torch.empty(body.J, dtype=x[0].dtype, device=x[0].device)
-    for k, i in enumerate(need):
-        sel = (owners == i).nonzero().flatten().to(x[k].device)
-        w = Weights(last[i][1]).normalised.to(x[k].dtype)
-        xi = x[k][:, sel]
-        mean = torch.einsum("p,pjk->jk", w, xi)
-        out[sel] = torch.einsum("p,pj->j", w, (xi - mean).square().sum(-1)).clamp_min(0.0).sqrt() * 100.0
-    return out
+    sizes = torch.tensor([q.shape[0] for q in qs])
+    x = body.joints(torch.cat(qs))  # (N, J, 3): every set in one pass
+    dev, dt = x.device, x.dtype
+    lw = torch.cat([last[i][1] for i in need]).to(dev)
+    lw = torch.where(torch.isnan(lw), torch.full_like(lw, -torch.inf), lw)
+    k = torch.repeat_interleave(torch.arange(len(need), device=dev), sizes.to(dev))  # each particle's set
+    m = torch.full((len(need),), -torch.inf, dtype=lw.dtype, device=dev).scatter_reduce(0, k, lw, "amax")
+    w = torch.where(torch.isfinite(m[k]), torch.exp(lw - m[k]), torch.ones_like(lw))  # a set with no finite weight: equal
+    w = (w / torch.zeros_like(m).index_add(0, k, w)[k]).to(dt)  # normalised within each set
+    mean = torch.zeros((len(need), body.J, 3), dtype=dt, device=dev).index_add(0, k, w[:, None, None] * x)  # (K, J, 3)
+    var = torch.zeros((len(need), body.J), dtype=dt, device=dev).index_add(0, k, w[:, None] * (x - mean[k]).square().sum(-1))
+    own = torch.as_tensor([need.index(int(o)) for o in owners.tolist()], device=dev)
+    return var[own, torch.arange(body.J, device=dev)].clamp_min(0.0).sqrt() * 100.0

@@ -118,6 +118,13 @@ def test_joint_spread_is_the_weighted_standard_deviation():
     fs = factor_spread(body, stages, owners)
     j = body.joint_names.index
     assert fs[j("Pelvis")] == pytest.approx(10.0, abs=1e-3) and fs[j("LKnee")] < 1e-3 and fs[j("LAnkle")] > 5.0
+    # the batched sets give what each set alone gives (a set of no finite weight: equal weights)
+    g = torch.Generator().manual_seed(2)
+    stages = [(i, body.clamp(q[:1].expand(30, -1) + 0.1 * torch.randn(30, body.D, generator=g)), 3 * torch.randn(30, generator=g)) for i in range(5)]
+    stages[2] = (2, stages[2][1], torch.full((30,), -torch.inf))
+    fs = factor_spread(body, stages, owners)
+    ref = torch.stack([joint_spread(body, stages[int(owners[k])][1], stages[int(owners[k])][2])[k] for k in range(body.J)])
+    assert torch.allclose(fs, ref, atol=1e-4)
 
 
 def test_hidden_frame_has_a_larger_spread_than_a_clear_one():
