@@ -58,6 +58,18 @@ CASES = {
         "not a PNG file",
     ),
     "truncated mp4": ("videos", lambda r: _truncate(r / "videos/cam2.mp4"), "videos/cam2.mp4", "cannot read the video"),
+    "video far off its calibration": (  # a few pixels are padding (issue #15); twice the size is not
+        "videos",
+        lambda r: write_video(r / "videos/cam2.mp4", np.zeros((3, 2 * H, 2 * W, 3), np.uint8), _codec("libx264rgb")),
+        "videos/cam2.mp4",
+        "video is 64x48 but calibration.toml says 32x24, more than padding could explain",
+    ),
+    "image far off its calibration": (
+        "images",
+        lambda r: Image.fromarray(np.zeros((H, W - 4, 3), np.uint8)).save(r / "images/cam1/000000.png"),
+        "images/cam1/000000.png",
+        "image of camera 'cam1' is 28x24 but calibration.toml says 32x24, more than padding could explain",
+    ),
     "garbage mp4": (
         "videos",
         lambda r: (r / "videos/cam1.mp4").write_bytes(os.urandom(2000)),

@@ -535,9 +535,10 @@ MALFORMED = {
         lambda r: (r / "calibration.toml").write_text((r / "calibration.toml").read_text().replace("rotation", "rotashun", 1)),
         r"calibration\.toml: camera \[cam1\]: missing key 'rotation'",
     ),
-    "different sizes": (
+    "calibrated at another size": (  # cameras may differ (issue #15), but a camera's images must be its calibration's size
         lambda r: (r / "calibration.toml").write_text((r / "calibration.toml").read_text().replace("[32.0, 24.0]", "[64.0, 48.0]", 1)),
-        r"calibration\.toml: camera 'cam2' is 32x24 but 'cam1' is 64x48",
+        r"images/cam1/000000\.png: image of camera 'cam1' is 32x24 but calibration\.toml says 64x48, more than padding could explain .*: "
+        r"calibrate camera 'cam1' at 32x24 \(its size and matrix in calibration\.toml\) or resize the images to 64x48$",
     ),
     "no images": (lambda r: shutil.rmtree(r / "images"), r"cap: no images/ or videos/ folder"),
     "empty images": (

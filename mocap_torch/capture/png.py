@@ -1,5 +1,6 @@
-"""PNG files of a capture folder: a cheap structural check at load (:func:`_check_png`)
-and decoding to numpy with the size checked (:func:`_read_image`).
+"""PNG files of a capture folder: a cheap structural check at load (:func:`_check_png`),
+the size from the header (:func:`_png_size`), decoding to numpy with the size checked
+(:func:`_read_image`), and the crop and integer reduction of a decoded image (:func:`_shrink`).
 
 Both raise a :class:`~mocap_torch.errors.CaptureError` naming the file and the problem.
 """
@@ -19,12 +20,18 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
 
 
-def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
+def _check_png(path: Path, expect: tuple[int, int] | None, what: str, says: str = "calibration.toml says") -> None:
     """A cheap structural check of a PNG without decoding it: signature, IHDR size, IEND at the end.
 
     Catches the files that are not PNGs, truncated ones and ones of the wrong size
-    at load; damage inside the compressed data is only seen when the frame is decoded.
+    (``expect``; None: any size) at load; damage inside the compressed data is only
+    seen when the frame is decoded. ``says`` names where the expected size comes from.
     """
+    _png_header(path, expect, what, says)
+
+
+def _png_header(path: Path, expect: tuple[int, int] | None, what: str, says: str = "calibration.toml says") -> tuple[int, int]:
+    """:func:`_check_png`, returning the ``(w, h)`` of the header."""
     try:
         with open(path, "rb") as f:
             head = f.read(24)
@@ -42,13 +49,19 @@ def _check_png(path: Path, expect: tuple[int, int], what: str) -> None:
     if len(head) < 24 or head[12:16] != b"IHDR":
         raise CaptureError(path, f"truncated or corrupt PNG (the {what} has no IHDR header, {size} bytes)")
     w, h = struct.unpack(">II", head[16:24])
-    if (w, h) != expect:
-        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
+    if expect is not None and (w, h) != tuple(expect):
+        raise CaptureError(path, f"{what} is {w}x{h} but {says} {expect[0]}x{expect[1]}")
     if _PNG_IEND not in tail:
         raise CaptureError(path, f"truncated PNG (the {what} ends before its IEND chunk, after {size} bytes)")
+    return int(w), int(h)
 
 
-def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
+def _png_size(path: Path, what: str) -> tuple[int, int]:
+    """``(w, h)`` of a PNG from its header (checked as :func:`_check_png` checks it)."""
+    return _png_header(path, None, what)
+
+
+def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "calibration.toml says") -> np.ndarray:
     """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked."""
     try:
         with Image.open(path) as im:
@@ -69,6 +82,33 @@ def _read_image(path: Path, expect: tuple[int, int], what: str) -> np.ndarray:
     if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
         arr = arr.copy()
     h, w = arr.shape[:2]
-    if (w, h) != expect:
-        raise CaptureError(path, f"{what} is {w}x{h} but calibration.toml says {expect[0]}x{expect[1]}")
+    if (w, h) != tuple(expect):
+        raise CaptureError(path, f"{what} is {w}x{h} but {says} {expect[0]}x{expect[1]}")
     return arr
+
+
+def _shrink(arr: np.ndarray, crop: tuple[int, int], reduce: int = 1, mask: bool = False) -> np.ndarray:
+    """``arr`` cropped at the right and bottom to ``crop = (w, h)``, then shrunk ``reduce`` times (``k x k`` block means).
+
+    The block mean keeps the pixel-centre convention of ``Cameras.scaled(1 / reduce)``
+    (:mod:`mocap_torch.observe.resize`); 8-bit images are rounded to 8 bits (Pillow's
+    ``reduce``). With ``mask``, ``arr`` is a mask: a pixel above 127 is the subject, and a
+    reduced pixel is the subject when at least half of its block is (as
+    :func:`~mocap_torch.observe.resize.resize_masks` decides); uint8 {0, 255} out.
+    """
+    w, h = crop
+    if arr.shape[0] != h or arr.shape[1] != w:
+        arr = arr[:h, :w]
+    if mask:
+        fg = arr > (127 if arr.dtype == np.uint8 else 127.0 / 255.0)
+        if fg.ndim == 3:
+            fg = fg.any(-1)
+        arr = fg.astype(np.uint8) * np.uint8(255)
+    if reduce == 1:
+        return arr
+    if arr.dtype == np.uint8:
+        out = np.asarray(Image.fromarray(np.ascontiguousarray(arr)).reduce(reduce))
+        return (out >= 128).astype(np.uint8) * np.uint8(255) if mask else out.copy()
+    k = reduce  # 16-bit files, as float32
+    hh, ww = h // k, w // k
+    return arr[: hh * k, : ww * k].reshape(hh, k, ww, k, *arr.shape[2:]).mean((1, 3), dtype=np.float32)

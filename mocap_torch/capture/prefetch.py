@@ -36,7 +36,7 @@ __all__ = ["process_frames", "can_spawn"]
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
 
 
-def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks, free, ready, parent: int) -> None:
+def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
     """The decoding process: stream the capture into the shared slots."""
     for name in ("SIGINT", "SIGTERM", "SIGHUP"):
         # Ctrl-C or a killed job reach the whole process group: the parent handles
@@ -50,7 +50,7 @@ def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks,
     try:
         cap = Capture(root, validate_images=False)
         start, stop = indices
-        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=torch.uint8):
+        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=torch.uint8, reduce=reduce):
             while True:
                 try:
                     k = free.get(timeout=_POLL_S)
@@ -88,14 +88,18 @@ def can_spawn() -> bool:
     return not mp.current_process().daemon and mp.get_start_method(allow_none=True) in (None, "spawn", "fork", "forkserver")
 
 
-def process_frames(capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3) -> Iterator[FrameBatch]:
-    """``capture.frames(start, stop, masks=masks)`` (CPU float32 frames), decoded in a child process.
+def process_frames(
+    capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1
+) -> Iterator[FrameBatch]:
+    """``capture.frames(start, stop, masks=masks, reduce=reduce)`` (CPU float32 frames), decoded in a child process.
 
     The child sends 8-bit frames; the batches hold float32 images in [0, 1],
     the same values ``Capture.frames`` gives.
     """
     stop = capture.n_frames if stop is None else min(int(stop), capture.n_frames)
+    reduce = capture._reduce(reduce)
     V, (w, h) = len(capture.camera_names), capture.image_size
+    w, h = w // reduce, h // reduce
     want_masks = bool(masks) and capture.has_masks
     ctx = torch.multiprocessing.get_context("spawn")
     images = torch.empty((slots, V, 3, h, w), dtype=torch.uint8).share_memory_()  # 8-bit: a quarter of the bytes
@@ -105,7 +109,7 @@ def process_frames(capture: Capture, start: int = 0, stop: int | None = None, ma
         free.put(k)
     proc = ctx.Process(
         target=_child,
-        args=(str(capture.root), (int(start), int(stop)), want_masks, images, mask_buf, free, ready, os.getpid()),
+        args=(str(capture.root), (int(start), int(stop)), want_masks, images, mask_buf, free, ready, os.getpid(), reduce),
         daemon=True,
         name="mocap-decode",
     )

@@ -38,8 +38,9 @@ import torch
 from ..cameras import Cameras
 from ..errors import CaptureError
 from .calibration import CameraCalibration, read_calibration
-from .png import _check_png, _read_image
+from .png import _check_png, _png_size, _read_image, _shrink
 from .scene import Scene, read_scene
+from .sizes import fit_size
 from .trc import Trc, read_trc
 from .video import VIDEO_EXTENSIONS, _VideoSource
 
@@ -58,8 +59,11 @@ class FrameBatch(NamedTuple):
 
     Attributes:
         index: the frame number.
-        images: ``(V, C, H, W)`` float in [0, 1] (zeros for an absent camera).
-        masks: ``(V, 1, H, W)`` in {0, 1}, or None.
+        images: ``(V, C, H, W)`` float in [0, 1] (zeros for an absent camera); ``(W, H)``
+            is the capture's ``image_size``: a camera whose image is smaller
+            (``Capture.image_sizes``, a rig that mixes cameras) fills the top-left
+            of its slice, the rest zeros.
+        masks: ``(V, 1, H, W)`` in {0, 1}, or None (padded likewise).
         present: ``(V,)`` bool on the CPU, False for a camera that dropped this frame
             (None: all present, for batches made by hand).
         dropped: ``(camera name, reason)`` of the absent cameras, reason one of
@@ -193,10 +197,15 @@ def _channels(mode: str) -> int:
 
 
 class _ImageSource:
-    """One camera's PNGs by frame number; ``None`` where the camera has no file for the frame."""
+    """One camera's PNGs by frame number; ``None`` where the camera has no file for the frame.
 
-    def __init__(self, paths: list[Path | None], size: tuple[int, int], name: str) -> None:
-        self.paths, self.size, self.name = paths, size, name
+    ``size``: the files' ``(w, h)`` (the first one's; ``says`` names it in the error of
+    one that differs); ``crop``: the camera's image, which they are cropped to.
+    """
+
+    def __init__(self, paths: list[Path | None], size: tuple[int, int], name: str, says: str = "calibration.toml says") -> None:
+        self.paths, self.size, self.name, self.says = paths, tuple(size), name, says
+        self.crop = tuple(size)
 
     def __len__(self) -> int:
         return len(self.paths)
@@ -204,9 +213,11 @@ class _ImageSource:
     def has(self, i: int) -> bool:
         return i < len(self.paths) and self.paths[i] is not None
 
-    def read(self, i: int) -> np.ndarray | None:
+    def read(self, i: int, reduce: int = 1) -> np.ndarray | None:
         p = self.paths[i] if i < len(self.paths) else None
-        return None if p is None else _read_image(p, self.size, f"image of camera {self.name!r}")
+        if p is None:
+            return None
+        return _shrink(_read_image(p, self.size, f"image of camera {self.name!r}", self.says), self.crop, reduce)
 
     def close(self) -> None:
         pass
@@ -223,7 +234,13 @@ class Capture:
         scene: ``scene.toml`` (defaults without one; for videos without an
             ``fps`` in it, the videos' frame rate).
         n_frames: frames of the capture: the longest camera's.
-        image_size: ``(W, H)``.
+        image_sizes: ``(W, H)`` of each camera's image: its calibrated size, or the
+            part of it that its files cover when they are a few pixels off
+            (:mod:`.sizes`: padding or a crop at the right or bottom, principal
+            point kept; a warning says which). Cameras may differ (a mixed rig).
+        image_size: ``(W, H)`` of the frame batches: every camera's where they
+            agree, else the largest width and height (the smaller images padded
+            at the right and bottom).
         has_masks, has_background: whether ``masks/`` and ``background/`` exist.
         ground_truth: ``ground_truth.trc`` in metres, or None.
         source: ``"images"`` or ``"videos"``.
@@ -249,16 +266,7 @@ class Capture:
             raise CaptureError(calib_path, "missing (a capture folder needs calibration.toml)")
         self.calibrations: list[CameraCalibration] = read_calibration(calib_path)
         self.camera_names: list[str] = [c.name for c in self.calibrations]
-        c0 = self.calibrations[0]
-        size = (c0.width, c0.height)
-        for c in self.calibrations[1:]:
-            if (c.width, c.height) != size:
-                raise CaptureError(
-                    calib_path,
-                    f"camera {c.name!r} is {c.width}x{c.height} but {c0.name!r} is {size[0]}x{size[1]}; "
-                    "all cameras must have the same image size",
-                )
-        self.image_size: tuple[int, int] = size
+        self._calibrated: list[tuple[int, int]] = [(c.width, c.height) for c in self.calibrations]
 
         images_dir, videos_dir = root / "images", root / "videos"
         sources: list[_ImageSource | _VideoSource]
@@ -307,6 +315,7 @@ class Capture:
                     raise CaptureError(p, f"missing background image for camera {c.name!r} (background/ exists, so every camera needs one)")
                 self._bg_paths.append(p)
         self._bg_cache: list[np.ndarray] | None = None
+        self._fit_sizes(strict=validate_images)
 
         if validate_images:
             self._check_files()
@@ -314,7 +323,7 @@ class Capture:
                 first = int(np.argmax(self.available[:, v]))
                 src.read(first)  # decodes: a first frame that does not is an error at load, not a dropped camera
                 if self.has_masks:
-                    _read_image(self._mask_paths[v][first], size, f"mask of camera {self.camera_names[v]!r}")
+                    self._read_mask(v, first)
             if self.has_background:
                 self._background_arrays()
 
@@ -345,6 +354,77 @@ class Capture:
     def _warn(self, text: str) -> None:
         self.warnings.append(text)
 
+    def _fit_sizes(self, strict: bool = True) -> None:
+        """Each camera's image size: its files' against its calibration (:func:`.sizes.fit_size`), the smallest they cover.
+
+        Not ``strict`` (``validate_images=False``), a PNG whose header cannot be read or
+        whose size is too far off is taken as calibrated here: reading it fails later,
+        and the camera is skipped for that frame.
+        """
+        self._mask_size: list[tuple[int, int]] = []
+        self._mask_says: list[str] = []
+        self._bg_size: list[tuple[int, int]] = []
+        self.image_sizes: list[tuple[int, int]] = []
+
+        def png(path: Path, what: str, cal: tuple[int, int], name: str) -> tuple[tuple[int, int], str]:
+            try:
+                got = _png_size(path, what)
+                note = fit_size(path, what, got, cal, name)
+            except CaptureError:
+                if strict:
+                    raise
+                return cal, "calibration.toml says"
+            if note:
+                self._warn(f"{path}: {what} is {got[0]}x{got[1]} but calibration.toml says {cal[0]}x{cal[1]}: {note}")
+            return got, "calibration.toml says" if got == cal else f"the camera's first {what.split()[0]} ({path.name}) is"
+
+        for v, c in enumerate(self.calibrations):
+            cal, name, src = self._calibrated[v], c.name, self._sources[v]
+            if isinstance(src, _ImageSource):
+                src.size, src.says = png(next(p for p in src.paths if p is not None), f"image of camera {name!r}", cal, name)
+            else:
+                note = fit_size(src.path, "video", src.size, cal, name)
+                if note:
+                    self._warn(f"{src.path}: video is {src.size[0]}x{src.size[1]} but calibration.toml says {cal[0]}x{cal[1]}: {note}")
+            sizes = [cal, src.size]
+            if self.has_masks:
+                size, says = png(next(p for p in self._mask_paths[v] if p is not None), f"mask of camera {name!r}", cal, name)
+                self._mask_size.append(size)
+                self._mask_says.append(says)
+                sizes.append(size)
+            if self.has_background:
+                size, _ = png(self._bg_paths[v], f"background of camera {name!r}", cal, name)
+                self._bg_size.append(size)
+                sizes.append(size)
+            size = (min(w for w, _ in sizes), min(h for _, h in sizes))
+            src.crop = size
+            self.image_sizes.append(size)
+        self.image_size: tuple[int, int] = (max(w for w, _ in self.image_sizes), max(h for _, h in self.image_sizes))
+        if len(set(self.image_sizes)) > 1:
+            groups: dict[tuple[int, int], list[str]] = {}
+            for n, sz in zip(self.camera_names, self.image_sizes):
+                groups.setdefault(sz, []).append(n)
+            log.info("cameras of several sizes: %s", "; ".join(f"{w}x{h} ({', '.join(ns)})" for (w, h), ns in groups.items()))
+
+    def reduces(self, k: int) -> bool:
+        """Whether frames can be read shrunk ``k`` times (``reduce=k``): every camera's image, and every video, divisible by ``k``."""
+        if not isinstance(k, int) or k < 1:
+            return False
+        for s, (w, h) in zip(self._sources, self.image_sizes):
+            if w % k or h % k or (isinstance(s, _VideoSource) and (s.size[0] % k or s.size[1] % k)):
+                return False
+        return True
+
+    def _reduce(self, k) -> int:
+        if k != 1 and not self.reduces(k):
+            raise ValueError(f"reduce={k!r}: the cameras' images ({', '.join(f'{w}x{h}' for w, h in self.image_sizes)}) are not all divisible by it")
+        return int(k)
+
+    def _read_mask(self, v: int, i: int, reduce: int = 1) -> np.ndarray:
+        what = f"mask of camera {self.camera_names[v]!r}"
+        arr = _read_image(self._mask_paths[v][i], self._mask_size[v], what, self._mask_says[v])
+        return _shrink(arr, self.image_sizes[v], reduce, mask=True)
+
     def _image_sources(self, images_dir: Path) -> list[_ImageSource]:
         if not any(images_dir.iterdir()):
             raise CaptureError(images_dir, "empty images/ folder (expected one folder per camera)")
@@ -368,7 +448,7 @@ class Capture:
                     f"{images_dir / c.name}: {len(lack)} of {n} frames missing ({_ranges(lack)}): "
                     f"camera {c.name!r} is skipped for them"
                 )
-        return [_ImageSource([got.get(i) for i in range(n)], self.image_size, c.name) for c, got in zip(self.calibrations, numbered)]
+        return [_ImageSource([got.get(i) for i in range(n)], cal, c.name) for c, got, cal in zip(self.calibrations, numbered, self._calibrated)]
 
     def _video_sources(self, videos_dir: Path) -> list[_VideoSource]:
         sources = []
@@ -379,7 +459,7 @@ class Capture:
                     videos_dir / f"{c.name}.mp4",
                     f"missing video for camera {c.name!r} of calibration.toml (looked for {', '.join(VIDEO_EXTENSIONS)})",
                 )
-            sources.append(_VideoSource(found[0], self.image_size, c.name))
+            sources.append(_VideoSource(found[0], (c.width, c.height), c.name))
         n = max(s.n_slots for s in sources)
         longest = max(sources, key=lambda s: s.n_slots)
         for c, s in zip(self.calibrations, sources):
@@ -415,13 +495,14 @@ class Capture:
         for v, name in enumerate(self.camera_names):
             src = self._sources[v]
             if isinstance(src, _ImageSource):
-                jobs += [(p, f"image of camera {name!r}") for p in src.paths if p is not None]
+                jobs += [(p, src.size, f"image of camera {name!r}", src.says) for p in src.paths if p is not None]
             if self.has_masks:
-                jobs += [(p, f"mask of camera {name!r}") for p in self._mask_paths[v] if p is not None]
+                size, says = self._mask_size[v], self._mask_says[v]
+                jobs += [(p, size, f"mask of camera {name!r}", says) for p in self._mask_paths[v] if p is not None]
         if not jobs:
             return
         with ThreadPoolExecutor(max_workers=min(8, len(jobs)), thread_name_prefix="capture-check") as pool:
-            for f in [pool.submit(_check_png, p, self.image_size, what) for p, what in jobs]:
+            for f in [pool.submit(_check_png, *job) for job in jobs]:
                 f.result()  # the first problem, in file order
 
     def _video_rate(self, sources: list[_VideoSource]) -> None:
@@ -448,15 +529,20 @@ class Capture:
         return self.n_frames
 
     def __repr__(self) -> str:
+        sizes = sorted(set(self.image_sizes))
         return (
             f"Capture({str(self.root)!r}, cameras={self.camera_names}, n_frames={self.n_frames}, "
-            f"size={self.image_size[0]}x{self.image_size[1]}, source={self.source!r}, masks={self.has_masks}, "
+            f"size={'/'.join(f'{w}x{h}' for w, h in sizes)}, source={self.source!r}, masks={self.has_masks}, "
             f"background={self.has_background}, ground_truth={self.ground_truth is not None})"
         )
 
-    def cameras(self, device=None, dtype: torch.dtype = torch.float32) -> Cameras:
-        """The calibrated cameras, in ``camera_names`` order."""
-        return Cameras.from_calibration(self.calibrations, dtype=dtype, device=device)
+    def cameras(self, device=None, dtype: torch.dtype = torch.float32, reduce: int = 1) -> Cameras:
+        """The calibrated cameras, in ``camera_names`` order, each of its ``image_sizes`` size
+        (the principal point as calibrated); ``reduce=k``: for the frames read with ``reduce=k``."""
+        cams = Cameras.from_calibration(self.calibrations, dtype=dtype, device=device)
+        size = torch.tensor(self.image_sizes, dtype=dtype, device=device)
+        cams = Cameras(cams.K, cams.dist, cams.R, cams.t, size, cams.names)
+        return cams if reduce == 1 else cams.scaled(1.0 / self._reduce(reduce))
 
     def image_path(self, camera: int | str, i: int) -> Path | None:
         """The file of frame ``i`` of a camera (its video for a video capture); None where the camera has no such frame."""
@@ -510,12 +596,24 @@ class Capture:
             more = "" if k < _MAX_UNREADABLE_LOGGED else " (further ones of this camera are counted, not shown)"
             log.warning("%s; camera %r is skipped for frame %d%s", e, self.camera_names[v], i, more)
 
-    def _load_view(self, v: int, i: int, img_out: torch.Tensor | None, mask_out: torch.Tensor | None, why: list) -> None:
+    def _view(self, out: torch.Tensor, v: int, reduce: int) -> torch.Tensor:
+        """Camera ``v``'s part of its slice of a batch; the padding beyond it (a mixed rig) zeroed."""
+        w, h = self.image_sizes[v][0] // reduce, self.image_sizes[v][1] // reduce
+        o = out[v]
+        if o.shape[-2:] == (h, w):
+            return o
+        _zero(o[:, h:])
+        _zero(o[:, :h, w:])
+        return o[:, :h, :w]
+
+    def _load_view(self, v: int, i: int, img_out: torch.Tensor | None, mask_out: torch.Tensor | None, why: list, reduce: int = 1) -> None:
         """Frame ``i`` of camera ``v`` into its slices; ``why[v]`` set to the reason when the camera is absent."""
         reason = None if self.available[i, v] else "missing"
+        img_v = None if img_out is None else self._view(img_out, v, reduce)
+        mask_v = None if mask_out is None else self._view(mask_out, v, reduce)
         if img_out is not None and reason is None:
             try:
-                arr = self._sources[v].read(i)
+                arr = self._sources[v].read(i, reduce)
             except CaptureError as e:
                 self._unreadable_frame(v, i, e)
                 reason = "unreadable"
@@ -523,31 +621,32 @@ class Capture:
                 if arr is None:
                     reason = "missing"
                 else:
-                    _fill_image(img_out[v], arr)
+                    _fill_image(img_v, arr)
                     if _blank(arr, self.blank_dark, self.blank_flat):
                         reason = "blank"
         if mask_out is not None:
             if reason is None:
                 try:
-                    arr = _read_image(self._mask_paths[v][i], self.image_size, f"mask of camera {self.camera_names[v]!r}")
+                    arr = self._read_mask(v, i, reduce)
                 except CaptureError as e:
                     self._unreadable_frame(v, i, e)
                     reason = "unreadable"
                 else:
-                    _fill_mask(mask_out[v], arr)
+                    _fill_mask(mask_v, arr)
             if reason is not None:
-                _zero(mask_out[v])
+                _zero(mask_v)
         if reason is not None and img_out is not None and reason != "blank":
-            _zero(img_out[v])
+            _zero(img_v)
         why[v] = reason
 
-    def _submit(self, i: int, mode: str | None, device, want_mask: bool, dtype: torch.dtype = torch.float32):
+    def _submit(self, i: int, mode: str | None, device, want_mask: bool, dtype: torch.dtype = torch.float32, reduce: int = 1):
         """Start decoding frame ``i`` (one task per camera, each into its slice of the output)."""
         V, (w, h) = len(self._sources), self.image_size
+        w, h = w // reduce, h // reduce
         img = torch.empty((V, _channels(mode), h, w), dtype=dtype, device=device) if mode is not None else None
         mask = torch.empty((V, 1, h, w), dtype=torch.float32, device=device) if want_mask else None
         why: list = [None] * V
-        futs = [self._pool(v).submit(self._load_view, v, i, img, mask, why) for v in range(V)]
+        futs = [self._pool(v).submit(self._load_view, v, i, img, mask, why, reduce) for v in range(V)]
         return futs, img, mask, why
 
     def _gather(self, i: int, job) -> FrameBatch:
@@ -559,38 +658,45 @@ class Capture:
         return FrameBatch(i, img, mask, present, dropped)
 
     # ------------------------------------------------------------------ frames
-    def read(self, i: int, device=None, mode: str = "rgb", masks: bool = True) -> FrameBatch:
-        """Frame ``i`` of every camera as a :class:`FrameBatch` (with which cameras are present)."""
+    def read(self, i: int, device=None, mode: str = "rgb", masks: bool = True, reduce: int = 1) -> FrameBatch:
+        """Frame ``i`` of every camera as a :class:`FrameBatch` (with which cameras are present).
+
+        ``reduce=k`` (where :meth:`reduces` allows it): the images and masks shrunk ``k``
+        times as they are decoded (``k x k`` block means, the pixel-centre convention of
+        ``cameras(reduce=k)``); a video's decoder does it in its colour conversion, for
+        almost nothing, so that no full-size frame is ever converted or moved.
+        """
         i, mode = self._index(i), self._mode(mode)
-        return self._gather(i, self._submit(i, mode, device, bool(masks) and self.has_masks))
+        return self._gather(i, self._submit(i, mode, device, bool(masks) and self.has_masks, reduce=self._reduce(reduce)))
 
-    def frame(self, i: int, device=None, mode: str = "rgb") -> torch.Tensor:
+    def frame(self, i: int, device=None, mode: str = "rgb", reduce: int = 1) -> torch.Tensor:
         """Frame ``i`` of every camera: ``(V, C, H, W)`` float32 in [0, 1]; C = 3 (rgb) or 1 (grey); zeros for an absent camera."""
-        return self.read(i, device, mode, masks=False).images
+        return self.read(i, device, mode, masks=False, reduce=reduce).images
 
-    def mask(self, i: int, device=None) -> torch.Tensor | None:
+    def mask(self, i: int, device=None, reduce: int = 1) -> torch.Tensor | None:
         """Foreground masks of frame ``i``: ``(V, 1, H, W)`` float32 in {0, 1}, or None without ``masks/``."""
         i = self._index(i)
         if not self.has_masks:
             return None
-        return self._gather(i, self._submit(i, None, device, True)).masks
+        return self._gather(i, self._submit(i, None, device, True, reduce=self._reduce(reduce))).masks
 
     def _background_arrays(self) -> list[np.ndarray]:
         if self._bg_cache is None:
             self._bg_cache = [
-                _read_image(p, self.image_size, f"background of camera {n!r}") for p, n in zip(self._bg_paths, self.camera_names)
+                _read_image(p, self._bg_size[v], f"background of camera {n!r}") for v, (p, n) in enumerate(zip(self._bg_paths, self.camera_names))
             ]
         return self._bg_cache
 
-    def background(self, device=None, mode: str = "rgb") -> torch.Tensor | None:
-        """The empty-scene images ``(V, C, H, W)``, or None without ``background/``."""
+    def background(self, device=None, mode: str = "rgb", reduce: int = 1) -> torch.Tensor | None:
+        """The empty-scene images ``(V, C, H, W)`` (padded as the frames are), or None without ``background/``."""
         mode = self._mode(mode)
         if not self.has_background:
             return None
+        reduce = self._reduce(reduce)
         arrays = self._background_arrays()
-        out = torch.empty((len(arrays), _channels(mode), self.image_size[1], self.image_size[0]), dtype=torch.float32, device=device)
+        out = torch.empty((len(arrays), _channels(mode), self.image_size[1] // reduce, self.image_size[0] // reduce), dtype=torch.float32, device=device)
         for v, a in enumerate(arrays):
-            _fill_image(out[v], a)
+            _fill_image(self._view(out, v, reduce), _shrink(a, self.image_sizes[v], reduce))
         return out
 
     def frames(
@@ -603,6 +709,7 @@ class Capture:
         masks: bool = True,
         prefetch: int = 2,
         dtype: torch.dtype = torch.float32,
+        reduce: int = 1,
     ) -> Iterator[FrameBatch]:
         """Stream :class:`FrameBatch` items over ``range(n_frames)[start:stop:step]``.
 
@@ -614,22 +721,23 @@ class Capture:
         caller works on the current one; ``masks`` is None without ``masks/`` or
         when ``masks=False``. A camera that lacks a frame, or whose frame is blank
         or does not decode, is marked absent in ``present`` (its image zeros),
-        never an exception.
+        never an exception. ``reduce=k``: shrunk as :meth:`read` says.
         """
         mode = self._mode(mode)
+        reduce = self._reduce(reduce)
         if dtype not in (torch.float32, torch.uint8) or (dtype == torch.uint8 and (mode != "rgb" or torch.device(device or "cpu").type != "cpu")):
             raise ValueError(f"frames come as torch.float32, or torch.uint8 for rgb on the CPU; got {dtype}, mode {mode!r}, device {device}")
         indices = range(self.n_frames)[slice(start, stop, step)]
-        return self._stream(indices, device, mode, bool(masks) and self.has_masks, max(0, int(prefetch)), dtype)
+        return self._stream(indices, device, mode, bool(masks) and self.has_masks, max(0, int(prefetch)), dtype, reduce)
 
-    def _stream(self, indices: range, device, mode: str, want_mask: bool, prefetch: int, dtype=torch.float32) -> Iterator[FrameBatch]:
+    def _stream(self, indices: range, device, mode: str, want_mask: bool, prefetch: int, dtype=torch.float32, reduce: int = 1) -> Iterator[FrameBatch]:
         it = iter(indices)
         pending: deque = deque()
 
         def submit_next() -> None:
             i = next(it, None)
             if i is not None:
-                pending.append((i, self._submit(i, mode, device, want_mask, dtype)))
+                pending.append((i, self._submit(i, mode, device, want_mask, dtype, reduce)))
 
         try:
             for _ in range(prefetch + 1):

@@ -40,7 +40,11 @@ class _VideoSource:
     SKIP = 48  # decode forward through at most this many frames instead of seeking
 
     def __init__(self, path: Path, size: tuple[int, int], name: str) -> None:
-        self.path, self.size, self.name = path, size, name
+        """``size``: the calibrated ``(w, h)``; the video's own is :attr:`size` after the scan."""
+        self.path, self.name = path, name
+        self.calibrated = tuple(size)
+        self.size: tuple[int, int] = tuple(size)  # the video's frames, read from the stream at the scan
+        self.crop: tuple[int, int] = tuple(size)  # the camera's image: the frames are cropped to it (right, bottom)
         self._container = None
         self._decoder = None
         self._stream = None
@@ -64,10 +68,9 @@ class _VideoSource:
                     raise CaptureError(self.path, "no video stream")
                 s = c.streams.video[0]
                 w, h = s.codec_context.width, s.codec_context.height
-                if (w, h) != self.size and w and h:
-                    raise CaptureError(
-                        self.path, f"video is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}"
-                    )
+                sized = bool(w and h)
+                if sized:
+                    self.size = self.crop = (int(w), int(h))
                 tb = s.time_base
                 try:
                     for p in c.demux(s):
@@ -81,6 +84,13 @@ class _VideoSource:
             raise CaptureError(self.path, f"cannot read the video ({_av_problem(e)})") from None
         if not pts:
             raise CaptureError(self.path, "the video has no frames" + (f" ({self.damaged})" if self.damaged else ""))
+        if not sized:  # the stream does not say its size: the first frame does
+            try:
+                with av.open(str(self.path)) as c:
+                    f = next(c.decode(c.streams.video[0]))
+                    self.size = self.crop = (int(f.width), int(f.height))
+            except Exception:
+                pass  # taken as calibrated; a frame of another size is an error when it is decoded
         n = len(pts)
         self.fps: float | None = None
         if any(p is None for p in pts) or len(set(pts)) != n:
@@ -164,19 +174,30 @@ class _VideoSource:
         except Exception:
             self._open()
 
-    def _convert(self, frame, k: int) -> np.ndarray:
-        arr = frame.to_ndarray(format="rgb24")
-        h, w = arr.shape[:2]
-        if (w, h) != self.size:
-            raise CaptureError(self.path, f"frame {k} is {w}x{h} but calibration.toml says {self.size[0]}x{self.size[1]}")
-        return arr
+    def _convert(self, frame, k: int, reduce: int = 1) -> np.ndarray:
+        """The decoded frame as rgb24, cropped to :attr:`crop` and shrunk ``reduce`` times.
 
-    def read(self, i: int) -> np.ndarray | None:
-        """The frame of slot ``i`` (rgb24), None for an empty slot."""
+        Shrunk, the decoder's scaler converts and averages in one pass (its area
+        filter: the ``k x k`` block means, the pixel-centre convention of
+        ``Cameras.scaled(1 / k)``), which costs no more than the conversion alone.
+        """
+        w, h = frame.width, frame.height
+        if (w, h) != self.size:
+            says = "calibration.toml says" if self.size == self.calibrated else "the video's first frames are"
+            raise CaptureError(self.path, f"frame {k} is {w}x{h} but {says} {self.size[0]}x{self.size[1]}")
+        if reduce == 1:
+            arr = frame.to_ndarray(format="rgb24")
+        else:
+            arr = frame.reformat(w // reduce, h // reduce, "rgb24", interpolation="AREA").to_ndarray()
+        cw, ch = self.crop[0] // reduce, self.crop[1] // reduce
+        return arr if arr.shape[:2] == (ch, cw) else arr[:ch, :cw]
+
+    def read(self, i: int, reduce: int = 1) -> np.ndarray | None:
+        """The frame of slot ``i`` (rgb24, cropped to :attr:`crop`, shrunk ``reduce`` times), None for an empty slot."""
         if not self.has(i):
             return None
         k = int(self._frame_of_slot[i])
-        if self._last is not None and self._last[0] == k:
+        if self._last is not None and self._last[0] == (k, reduce):
             return self._last[1]
         try:
             if self._container is None:
@@ -196,8 +217,8 @@ class _VideoSource:
         except BaseException:
             self.close()  # a decoder that failed is not trusted: the next read reopens the file
             raise
-        arr = self._convert(frame, k)
-        self._last = (k, arr)
+        arr = self._convert(frame, k) if reduce == 1 else self._convert(frame, k, reduce)
+        self._last = ((k, reduce), arr)
         return arr
 
     def close(self) -> None:
