@@ -31,12 +31,16 @@ def write_overlay(folder: Path, index: int, images, cameras, body, pose, truth=N
 class VideoWriter:
     """The overlay mosaic of every frame into an mp4 (PyAV, H.264), at ``scale`` of the images' size.
 
-    Written under a temporary name (``capture._io.atomic_path``) and renamed
-    to its path when closed; dropped by :meth:`abort`.
+    The model is drawn at the video's size, not the images' (the images are
+    shrunk first), and x264 encodes with ``preset`` ("veryfast": a quarter of
+    the default's time, for files about as small at this content), so that
+    the video costs a small part of a run. Written under a temporary name
+    (``capture._io.atomic_path``) and renamed to its path when closed; dropped
+    by :meth:`abort`.
     """
 
-    def __init__(self, path: Path, fps: float, scale: float = 0.5):
-        self.path, self.fps, self.scale = path, fps, scale
+    def __init__(self, path: Path, fps: float, scale: float = 0.5, preset: str = "veryfast"):
+        self.path, self.fps, self.scale, self.preset = path, fps, scale, preset
         self._atomic = atomic_path(path)
         self.tmp = self._atomic.__enter__()
         self.container = None
@@ -44,13 +48,17 @@ class VideoWriter:
         self._done = False
 
     def add(self, images, cameras, body, pose) -> None:
-        imgs = F.interpolate(images.float(), scale_factor=self.scale, mode="area")
-        frame = mosaic(draw_model(imgs, cameras.scaled(self.scale), body, pose))
+        if self.scale == 1.0:
+            imgs, cams = images, cameras
+        else:
+            imgs, cams = F.interpolate(images.float(), scale_factor=self.scale, mode="area"), cameras.scaled(self.scale)
+        frame = mosaic(draw_model(imgs, cams, body, pose))
         if self.container is None:
             self.container = av.open(str(self.tmp), mode="w", format="mp4")
             self.stream = self.container.add_stream("libx264", rate=Fraction(self.fps).limit_denominator(1000))
             self.stream.width, self.stream.height = frame.shape[1] // 2 * 2, frame.shape[0] // 2 * 2
             self.stream.pix_fmt = "yuv420p"
+            self.stream.options = {"preset": self.preset}
         frame = frame[: self.stream.height, : self.stream.width]
         for packet in self.stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
             self.container.mux(packet)

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,10 +27,16 @@ from .tables import write_errors, write_json, write_states
 __all__ = ["RunWriter", "write_background"]
 
 
-def write_background(folder: Path, names, plates) -> Path:
-    """``folder/background/<cam>.png`` of plates ``(V, C, h, w)`` in [0, 1]; returns that folder."""
+def write_background(folder: Path, names, plates, sizes=None) -> Path:
+    """``folder/background/<cam>.png`` of plates ``(V, C, h, w)`` in [0, 1]; returns that folder.
+
+    ``sizes``: each camera's ``(w, h)`` where a rig mixes cameras (the plates padded at
+    the right and bottom): each file is its camera's part.
+    """
     folder = Path(folder) / "background"
-    for name, img in zip(names, plates):
+    for v, (name, img) in enumerate(zip(names, plates)):
+        if sizes is not None:
+            img = img[:, : int(sizes[v][1]), : int(sizes[v][0])]
         arr = (img.permute(1, 2, 0).cpu().numpy() * 255).round().clip(0, 255).astype(np.uint8)
         pil = Image.fromarray(arr.squeeze(-1) if arr.shape[-1] == 1 else arr)
         atomic_write(folder / f"{name}.png", lambda f, pil=pil: pil.save(f, format="PNG"))
@@ -47,22 +54,31 @@ class RunWriter:
         video: write ``overlay.mp4`` (every frame).
         plots: write ``error_over_time.png`` with the metrics.
         truth: the ground truth (:class:`~mocap_torch.capture.Trc`) for the overlays' red dots, or None.
+        video_scale: the video's views at this scale of the images given to :meth:`frame`.
+        checkpoint_s: :meth:`checkpoint` rewrites ``trajectory.trc`` at most this often (seconds; 0: never).
     """
 
-    def __init__(self, folder: Path, body, fps: float, overlay_every: int = 50, video: bool = False, plots: bool = True, truth: Trc | None = None):
+    def __init__(
+        self, folder: Path, body, fps: float, overlay_every: int = 50, video: bool = False, plots: bool = True,
+        truth: Trc | None = None, video_scale: float = 0.5, checkpoint_s: float = 0.0,
+    ):  # fmt: skip
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.body, self.fps = body, float(fps)
         self.every, self.plots, self.truth = int(overlay_every), bool(plots), truth
         self.video = None
         self._video = bool(video)
+        self.video_scale = float(video_scale)
         self._frames = 0
+        self.checkpoint_s = float(checkpoint_s)
+        self._next_checkpoint = time.perf_counter() + self.checkpoint_s
+        self.checkpoints = 0
 
     def frame(self, images, cameras, index: int, pose) -> None:
         """The overlays of one tracked frame (capture frame ``index``, ``images (V, C, H, W)`` at the input size)."""
         if self._video:
             if self.video is None:
-                self.video = VideoWriter(self.folder / "overlay.mp4", self.fps)
+                self.video = VideoWriter(self.folder / "overlay.mp4", self.fps, self.video_scale)
             self.video.add(images, cameras, self.body, pose)
         if self.every and self._frames % self.every == 0:
             write_overlay(self.folder / "overlays", index, images, cameras, self.body, pose, self._truth_at(index))
@@ -78,6 +94,24 @@ class RunWriter:
         """``trajectory.trc`` of joints ``(F, J, 3)`` from capture frame ``start``; the first thing written at the end."""
         frame_numbers = np.arange(start, start + joints.shape[0]) + 1
         write_trc(self.folder / "trajectory.trc", Trc(list(self.body.joint_names), joints, self.fps, frame_numbers, (frame_numbers - 1) / self.fps))
+
+    def checkpoint(self, joints, start: int, force: bool = False) -> bool:
+        """``trajectory.trc`` of the frames tracked so far (``joints``: a list of ``(J, 3)``), when
+        ``checkpoint_s`` has passed since the last one (or ``force``); whether it was written.
+
+        Atomic, so that a run killed at any moment (SIGKILL, a machine that
+        stops) leaves a whole TRC of the frames done. The next one waits at least
+        20 times as long as this one took, so a long run's growing file never
+        costs more than a twentieth of it.
+        """
+        now = time.perf_counter()
+        if not joints or not (force or (self.checkpoint_s > 0 and now >= self._next_checkpoint)):
+            return False
+        self.trajectory(np.stack([np.asarray(j, dtype=np.float64) for j in joints]), start)
+        took = time.perf_counter() - now
+        self._next_checkpoint = time.perf_counter() + max(self.checkpoint_s, 20.0 * took)
+        self.checkpoints += 1
+        return True
 
     def close_video(self) -> None:
         if self.video is not None:
