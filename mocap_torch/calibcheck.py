@@ -37,6 +37,16 @@ three judged cameras the check does not judge (the hull of one camera is its
 whole viewing cone: nothing to compare); with three it can say that they
 disagree but not which one is wrong.
 
+Poor silhouettes disagree as a wrong calibration does, so before it names a
+camera the check looks at the silhouettes themselves: one person seen by a
+camera is one piece, give or take a few specks, so a camera whose largest
+piece holds less than :data:`MIN_COHERENCE` of its silhouette (median over
+the frames: fragments, or a second blob such as a bystander or the ghost of
+the subject in an estimated background) or whose silhouette covers most of the
+image on most frames has poor silhouettes. When the rig does not agree and a
+judged camera's silhouettes are poor, the check says that they look poor and
+names no camera; when it agrees, it says so and adds which look poor.
+
 The hull is carved coarse to fine: cells of ``3 * voxel`` are kept when their
 projected box (the bounding box of their eight projected corners, through the
 distortion, projected once) holds silhouette pixels in at least two cameras,
@@ -65,6 +75,10 @@ __all__ = ["CalibrationCheck", "check_calibration", "check_capture", "frame_indi
 
 MAX_CELLS = 150_000  # coarse cells at most (12 cm cells: a 6 x 5 m room has 38,000, a 10 x 10 m one 124,000)
 MAX_FLOOR = 100.0  # metres: a floor area wider than this between the cameras means wrong units
+# the share of a camera's silhouette in its largest (8-connected) piece, median over the frames, below which its
+# silhouettes are poor: one person is one piece give or take specks (measured: 0.89-1.0 on the home scene and on
+# sequenceB_1's masks; fragments 0.05-0.6, the ghost of the subject in an estimated plate 0.45-0.65)
+MIN_COHERENCE = 0.75
 
 
 @dataclass(frozen=True)
@@ -90,6 +104,11 @@ class CalibrationCheck:
         message: one line for the log.
         threshold: the score below which a set of cameras does not agree.
         seconds: the time the check took.
+        poor: the cameras whose silhouettes look poor (fragmented, more than one
+            blob, or most of the image); when the rig does not agree and one of
+            them was judged, the check names no camera (``judged`` False).
+        coherence: per camera name, the share of its silhouette in its largest
+            piece (median over the frames it was judged on), or None.
     """
 
     judged: bool
@@ -105,6 +124,8 @@ class CalibrationCheck:
     message: str = ""
     threshold: float = 0.0
     seconds: float = 0.0
+    poor: tuple = ()
+    coherence: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """A JSON-ready summary (for ``run.json``)."""
@@ -123,6 +144,8 @@ class CalibrationCheck:
             "threshold": self.threshold,
             "seconds": round(self.seconds, 4),
             "message": self.message,
+            "poor_silhouettes": list(self.poor),
+            "coherence": r(self.coherence),
         }
 
 
@@ -153,7 +176,7 @@ class _Grid:
         ax = [torch.arange(n + 1, dtype=dt, device=dev) * cell for n in (nx, ny, nz)]
         corners = torch.stack(torch.meshgrid(*ax, indexing="ij"), -1) + self.origin  # (nx+1, ny+1, nz+1, 3)
         uv, depth = cams.project(corners)  # (..., V, 2), (..., V)
-        W, H = (int(s) for s in cams.size[0].tolist())
+        W, H = (int(s) for s in cams.size.amax(0).round().tolist())  # the silhouettes' (padded) size
         self.size = (W, H)
         lo = hi = bad = None
         for dx, dy, dz in itertools.product((0, 1), repeat=3):
@@ -253,7 +276,8 @@ def _views(cams: Cameras, X: torch.Tensor, sil: torch.Tensor, voxel: float, boxe
     uv, depth = cams.project(X)  # (M, V, 2), (M, V)
     uv, depth = uv.transpose(0, 1), depth.T
     u, v = torch.round(uv[..., 0]), torch.round(uv[..., 1])
-    fov = (depth > 0.05) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+    Wv, Hv = cams.size[:, 0:1].round(), cams.size[:, 1:2].round()  # each camera's own image (a mixed rig: within the padded maps)
+    fov = (depth > 0.05) & (u >= 0) & (u <= Wv - 1) & (v >= 0) & (v <= Hv - 1)
     index = (v.clamp(0, H - 1) * W + u.clamp(0, W - 1)).long()
     inside = torch.gather(sil.reshape(V, -1), 1, index) & fov
     keep = inside.sum(0) >= 2  # no hull holds a voxel that fewer than two silhouettes hold
@@ -380,6 +404,22 @@ def _names(cams: Cameras, idx) -> str:
     return ", ".join(f"'{cams.names[i]}'" for i in idx)
 
 
+def _coherence(sil: torch.Tensor) -> list[float | None]:
+    """Per camera of ``sil (V, H, W)`` bool, the share of its foreground in its largest 8-connected piece (None: empty)."""
+    import numpy as np
+    from scipy import ndimage
+
+    out: list[float | None] = []
+    for s in sil.cpu().numpy():
+        lab, n = ndimage.label(s, structure=np.ones((3, 3), dtype=bool))
+        if n == 0:
+            out.append(None)
+            continue
+        sizes = np.bincount(lab.ravel())[1:]
+        out.append(float(sizes.max()) / float(sizes.sum()))
+    return out
+
+
 def check_calibration(
     cameras: Cameras,
     silhouettes,
@@ -423,7 +463,7 @@ def check_calibration(
         if tuple(s.shape) != (V, H, W):
             raise ValueError(f"silhouettes must be ({V}, 1, H, W) for the {V} cameras, got {(s.shape[0], 1, *s.shape[1:])}")
     size = cameras.size.round().long().tolist()
-    if any(tuple(sz) != (W, H) for sz in size):
+    if any(w > W or h > H for w, h in size) or (max(w for w, _ in size), max(h for _, h in size)) != (W, H):
         raise ValueError(f"cameras are {size[0][0]}x{size[0][1]} but the silhouettes {W}x{H}: give cameras.scaled(obs.scale)")
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold!r}")
@@ -435,10 +475,28 @@ def check_calibration(
     names = cameras.names
     dev = cameras.device
     sils = [s.to(dev) for s in sils]
-    area = [s.reshape(V, -1).float().mean(1) for s in sils]
+    pixels = cameras.size.round().prod(-1).to(dev)  # each camera's own image, not the padding of a mixed rig
+    area = [s.reshape(V, -1).float().sum(1) / pixels for s in sils]
     judged = [(a >= min_area) & (a <= max_area) for a in area]
     ok_frames = [f for f, j in enumerate(judged) if int(j.sum()) >= 3]
     none = {n: None for n in names}
+
+    # the silhouettes themselves: fragmented, several blobs, or most of the image
+    pieces = [_coherence(s) for s in sils]
+    coherence: dict = {}
+    poor: dict[int, str] = {}
+    for v in range(V):
+        vals = [pieces[f][v] for f in range(len(sils)) if bool(judged[f][v]) and pieces[f][v] is not None]
+        coherence[names[v]] = float(torch.tensor(vals).median()) if vals else None
+        shown = [f for f in range(len(sils)) if float(area[f][v]) >= min_area]
+        huge = [f for f in shown if float(area[f][v]) > max_area]
+        if shown and 2 * len(huge) > len(shown):
+            poor[v] = f"covers most of the image (up to {max(float(area[f][v]) for f in huge):.0%})"
+        elif vals and coherence[names[v]] < MIN_COHERENCE:
+            poor[v] = f"is in pieces (its largest piece is {coherence[names[v]]:.0%} of it)"
+
+    def poor_text(idx) -> str:
+        return "; ".join(f"'{names[v]}' {poor[v]}" for v in idx)
 
     c_all = None
 
@@ -447,12 +505,17 @@ def check_calibration(
             judged=judged_, ok=ok, scores=scores, precision=precision, recall=recall, suspects=tuple(suspects),
             swapped=swapped, rig_score=c_all, frames=frames, judged_frames=tuple(frames[f] for f in ok_frames),
             message=f"calibration check: {message}", threshold=threshold, seconds=time.perf_counter() - t0,
+            poor=tuple(names[v] for v in sorted(poor)), coherence=coherence,
         )  # fmt: skip
 
     if V < 3:
         return result(False, True, none, none, none, f"not judged: the rig has {V} cameras and a hull carved from one camera means nothing (the check needs 3)")
     if not ok_frames:
         seen = max(int(j.sum()) for j in judged)
+        if poor:
+            msg = (f"not judged: the silhouettes look poor ({poor_text(sorted(poor))}), at most {seen} of the {V} cameras usable on frames "
+                   f"{', '.join(map(str, frames))}: shoot a background plate (background/<cam>.png) or give masks")  # fmt: skip
+            return result(False, True, none, none, none, msg)
         return result(False, True, none, none, none, f"not judged: at most {seen} of the {V} cameras saw the subject on frames {', '.join(map(str, frames))} (the check needs 3)")
 
 
@@ -489,7 +552,17 @@ def check_calibration(
     c_all = rig.consistency(R)
     if c_all is not None and c_all >= threshold:
         sc, pr, rc = report(R)
-        return result(True, True, sc, pr, rc, f"the {len(R)} cameras agree (scores {span(sc, R)}, threshold {threshold:.2f}){tail}")
+        note = f"; the silhouettes look poor: {poor_text(sorted(poor))}" if poor else ""
+        return result(True, True, sc, pr, rc, f"the {len(R)} cameras agree (scores {span(sc, R)}, threshold {threshold:.2f}){tail}{note}")
+    bad = [v for v in R if v in poor]
+    if bad:  # poor silhouettes disagree as a wrong calibration does: no camera is named
+        sc, pr, rc = report(R)
+        msg = (
+            f"not judged: the silhouettes look poor ({poor_text(sorted(poor))}), so the cameras' disagreement (scores "
+            f"{span(sc, R)}, threshold {threshold:.2f}) says nothing about the calibration: shoot a background plate "
+            "(background/<cam>.png) or give masks, and look at the run's background/ for a ghost of the subject"
+        )
+        return result(False, True, sc, pr, rc, msg)
 
     # a consensus: the largest majority of at least three cameras that agree among themselves
     consensus, c_consensus = None, None
@@ -549,6 +622,7 @@ def check_capture(
     threshold: float = 0.7,
     device=None,
     logger=None,
+    reduce: int = 1,
 ) -> CalibrationCheck:
     """:func:`check_calibration` on ``count`` frames spread over the first ``span_s`` seconds from ``start``.
 
@@ -558,16 +632,21 @@ def check_capture(
     from a frame (``FrameBatch.present``) is not judged on it. The result's
     message goes to ``logger`` (a warning when the rig disagrees). It never
     raises: an error becomes a result that says the check was skipped.
+    ``reduce``: the frames read shrunk so (``Capture.read``), for ``cameras`` of
+    that resolution (``capture.cameras(reduce=k)``).
     """
     log = logger or logging.getLogger("mocap_torch.calibcheck")
     t0 = time.perf_counter()
     idx = frame_indices(capture.n_frames, capture.fps, start, count, span_s)
     try:
-        cams = cameras if cameras is not None else capture.cameras(device=device)
+        cams = cameras if cameras is not None else capture.cameras(device=device, reduce=reduce)
         step = idx[1] - idx[0] if len(idx) > 1 else 1
         sils, got, scale = [], [], None
-        for batch in capture.frames(start=idx[0], stop=idx[-1] + 1, step=step, device=device, masks=True):
-            obs = observe(batch.images, batch.masks)
+        sizes = cams.size.round().long().tolist()
+        mixed = len({tuple(z) for z in sizes}) > 1
+        kw = {"reduce": reduce} if reduce != 1 else {}
+        for batch in capture.frames(start=idx[0], stop=idx[-1] + 1, step=step, device=device, masks=True, **kw):
+            obs = observe(batch.images, batch.masks, sizes=sizes) if mixed else observe(batch.images, batch.masks)
             sil = obs.silhouette
             present = getattr(batch, "present", None)
             if present is not None and not bool(present.all()):
@@ -585,5 +664,5 @@ def check_capture(
             judged=False, ok=True, scores={}, precision={}, recall={}, frames=tuple(idx), message=msg,
             threshold=threshold, seconds=time.perf_counter() - t0,
         )  # fmt: skip
-    (log.info if result.ok else log.warning)("%s", result.message)
+    (log.info if result.ok and not result.poor else log.warning)("%s", result.message)
     return result

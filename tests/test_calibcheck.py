@@ -266,3 +266,67 @@ def test_mocap_track_records_the_check_in_run_json(home, tmp_path, caplog):
     out = tmp_path / "off"
     run(_cfg(f"capture.path={home['root']}", "check.calibration=false", *short), out)
     assert json.loads((out / "run.json").read_text())["calibration_check"] is None
+
+
+# ----------------------------------------------------------------- poor silhouettes (issue #15, item 5)
+def _fragmented(sils, cams=None, seed=0, keep=0.5, k=6):
+    """The silhouettes of cameras ``cams`` (all: None) cut into pieces: 6 px tiles kept at random, specks added."""
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for s in sils:
+        s = s.clone()
+        V, _, H, W = s.shape
+        idx = list(range(V)) if cams is None else list(cams)
+        tiles = (torch.rand(len(idx), 1, H // k + 1, W // k + 1, generator=g) < keep).float()
+        specks = (torch.rand(len(idx), 1, H // k + 1, W // k + 1, generator=g) < 0.02).float()
+        up = lambda x: torch.nn.functional.interpolate(x, scale_factor=k, mode="nearest")[..., :H, :W]  # noqa: E731
+        s[idx] = ((s[idx] * up(tiles) + up(specks)) > 0).float()
+        out.append(s)
+    return out
+
+
+@pytest.mark.parametrize("v", range(4))
+def test_poor_silhouettes_of_one_camera_name_no_camera(home, v):
+    """The issue's case: a good camera whose silhouettes are poor disagreed as a wrong one does (named at 0.47-0.56
+    before); now the check says that its silhouettes look poor and names none."""
+    name = home["cams"].names[v]
+    r = check(dict(home, sils=_fragmented(home["sils"], [v], seed=v)))
+    assert r.suspects == () and r.swapped is None and not r.judged and r.ok, r.message
+    assert r.poor == (name,) and r.coherence[name] < 0.5
+    assert r.message.startswith(f"calibration check: not judged: the silhouettes look poor ('{name}' is in pieces"), r.message
+    assert "disagrees" not in r.message and "background plate" in r.message
+    d = r.to_dict()
+    assert d["poor_silhouettes"] == [name] and d["suspects"] == []
+
+
+def test_poor_silhouettes_everywhere_are_not_a_wrong_world_frame(scene):
+    r = check(dict(scene, sils=_fragmented(scene["sils"])))
+    assert r.suspects == () and not r.judged and len(r.poor) == 4, r.message
+    assert "the silhouettes look poor" in r.message and "units" not in r.message
+
+
+def test_huge_silhouettes_are_poor(home):
+    sils = [s.clone() for s in home["sils"]]
+    for s in sils:
+        s[1:] = 1.0  # three cameras' background subtraction failed
+    r = check(dict(home, sils=sils))
+    assert not r.judged and r.suspects == () and set(r.poor) == set(home["cams"].names[1:]), r.message
+    assert "covers most of the image" in r.message and "saw the subject" not in r.message
+
+
+def test_ghost_in_the_estimated_plate_is_said(home):
+    """A plate estimated from a few frames holds the subject: its ghost comes out as a second blob."""
+    from mocap_torch.observe import estimate_background
+
+    capture = load_capture(home["root"])
+    ghost = estimate_background(torch.stack([capture.frame(i) for i in range(8)]), samples=8)
+    model = ObservationModel(scale=0.5, background=ghost)
+    sils = [model(capture.frame(i)).silhouette for i in home["frames"]]
+    r = check(dict(home, sils=sils))
+    assert r.suspects == () and r.poor, r.message
+    assert "the silhouettes look poor" in r.message
+
+
+def test_good_silhouettes_are_not_poor(scene):
+    r = check(scene)
+    assert r.poor == () and all(c is not None and c > 0.85 for c in r.coherence.values()), r.coherence
