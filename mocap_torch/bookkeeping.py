@@ -105,12 +105,20 @@ def resume_command(next_start: int, remaining: int | None, out: Path) -> str:
     return "mocap-track " + " ".join(shlex.quote(a) for a in keep)
 
 
+# keys added after runs were stored, at the value that computes what those runs computed: left out of
+# the hash there, so that a stored run of a config without them is still recognised as this config's
+_LATER_KEYS = {("observe", "max_side"): 640, ("capture", "reduce"): True}
+
+
 def config_hash(cfg) -> str:
     """A hash of everything that decides a run's result (the config without output and launcher settings)."""
     d = OmegaConf.to_container(cfg, resolve=True)
     for k in ("output", "hydra", "check"):  # what is written and checked, not what is computed
         d.pop(k, None)
     d.get("device", {}).pop("threads", None)
+    for (node, key), default in _LATER_KEYS.items():
+        if isinstance(d.get(node), dict) and key in d[node] and d[node][key] == default:
+            d[node].pop(key)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

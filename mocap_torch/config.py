@@ -83,6 +83,7 @@ class CaptureConfig:
     frames: Optional[int] = None  # track only the first N frames
     start: int = 0
     decode: str = "process"  # process: frames decoded in a child process (no GIL shared with the tracker); thread: in threads of this one
+    reduce: bool = True  # videos decoded straight to the processing size when it is 1/2, 1/4 ... of theirs (the decoder's area filter); false: full size, resized after
 
 
 @dataclass
@@ -108,6 +109,7 @@ class OutputConfig:
     video: bool = False  # overlay.mp4: the model over the four views, every frame
     plots: bool = True
     progress: bool = True
+    checkpoint_s: float = 5.0  # trajectory.trc rewritten (atomically) this often while tracking, so a killed run keeps its frames (0: at the end only)
 
 
 @dataclass
@@ -219,6 +221,9 @@ def validate(cfg) -> TrackSettings:
         _build("device.", check_positive, value=cfg.device.threads, what="threads", integer=True)
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")
+    ckpt = getattr(cfg.output, "checkpoint_s", 0.0)
+    if not (isinstance(ckpt, (int, float)) and ckpt >= 0 and ckpt == ckpt and ckpt != float("inf")):
+        raise ConfigError(f"output.checkpoint_s must be a number of seconds >= 0, got {ckpt!r}")
     ck = getattr(cfg, "check", None)  # None: a config saved before the check existed
     if ck is not None:
         _build("check.", check_positive, value=ck.calibration_frames, what="calibration_frames", integer=True)

@@ -21,6 +21,7 @@ signals, resuming and provenance are :mod:`mocap_torch.bookkeeping`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -44,7 +45,7 @@ from .capture.prefetch import can_spawn, process_frames
 from .config import ConfigError, TrackSettings, register, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
-from .observe import estimate_capture_background
+from .observe import estimate_capture_background, processing_size
 from .outputs import RunWriter, write_background, write_json
 from .paths import config_dir
 from .scores import allow_recompiles
@@ -109,25 +110,75 @@ def run(cfg, out_dir: str | Path) -> dict:
     path = resolve_capture(cfg)
     capture = load_capture(path)  # every check of the folder, before anything is written
     try:
+        settings, reduce = plan(cfg, settings, capture)  # the processing sizes: a bad scale fails here, before anything is written
         with SignalGuard() as guard:
-            return _track(cfg, settings, capture, path, out, device, guard, decode)
+            return _track(cfg, settings, capture, path, out, device, guard, decode, reduce)
     finally:
         capture.close()
 
 
-def _background(s: TrackSettings, capture, device, out: Path):
-    """The plate: ``background/`` if the capture has one, else estimated from the frames and saved to the run folder."""
-    bg = capture.background(device=device)
+def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
+    """The one processing scale of the capture's cameras, and how much its frames are shrunk as they are decoded.
+
+    The scale is ``observe``'s for the largest camera (:meth:`ObserveSettings.rig_scale`:
+    halved while the maps' longest side exceeds ``observe.max_side``), applied to every
+    camera. A video capture whose scale is ``1 / k`` (k an integer that divides every
+    camera's size) is decoded straight to it (``capture.reduce``; the decoder's area
+    filter costs nothing beside its colour conversion, where converting and moving
+    full-size frames and shrinking them cost most of a frame's time at 1088x1920);
+    the settings returned then observe those frames at the scale left (1).
+
+    Raises:
+        ConfigError: a scale that gives a camera a fractional processing size.
+    """
+    sizes = list(capture.image_sizes)
+    try:
+        scale = s.observe.rig_scale(sizes)
+    except ValueError as e:
+        shown = ", ".join(sorted({f"{w}x{h}" for w, h in sizes}))
+        raise ConfigError(
+            f"observe: {e} (the cameras are {shown}): choose an observe.scale that every camera's width and height "
+            "times it is a whole number of, such as 0.5 or 0.25"
+        ) from None
+    k = 1
+    n = round(1.0 / scale)
+    if getattr(cfg.capture, "reduce", True) and capture.source == "videos" and n >= 2 and abs(1.0 / scale - n) < 1e-9 and capture.reduces(n):
+        k = n
+    observe = dataclasses.replace(s.observe, scale=scale * k, size=None, max_side=None)
+    proc = [processing_size(w, h, scale)[0] for w, h in sizes]
+    groups: dict = {}
+    for name, (w, h), p in zip(capture.camera_names, sizes, proc):
+        groups.setdefault(((w, h), p), []).append(name)
+    asked = f"observe.size={list(s.observe.size)}" if s.observe.size is not None else f"observe.scale={s.observe.scale:g}"
+    log.info(
+        "processing at scale %g (%s%s): %s%s", scale, asked,
+        "" if s.observe.size is not None or scale == s.observe.scale else f", halved for observe.max_side={s.observe.max_side}",
+        "; ".join(f"{w}x{h} -> {p[0]}x{p[1]} ({', '.join(ns)})" for ((w, h), p), ns in groups.items()),
+        f"; videos decoded at 1/{k}" if k > 1 else "",
+    )  # fmt: skip
+    return dataclasses.replace(s, observe=observe), k
+
+
+def _background(s: TrackSettings, capture, device, out: Path, reduce: int = 1):
+    """The plate: ``background/`` if the capture has one, else estimated from the frames and saved to the run folder.
+
+    ``s`` observes the frames read with ``reduce`` (:func:`plan`).
+    """
+    kw = {"reduce": reduce} if reduce != 1 else {}
+    bg = capture.background(device=device, **kw)
     if bg is not None or capture.has_masks:
         return bg
-    size, _ = s.observe.resolution(*capture.image_size)
-    bg = estimate_capture_background(capture, size, s.observe.background_samples, device=device)
-    folder = write_background(out, capture.camera_names, bg)
-    log.info("no background plates: estimated from %d frames at %dx%d, saved to %s", min(s.observe.background_samples, capture.n_frames), size[0], size[1], folder)
+    W, H = capture.image_size[0] // reduce, capture.image_size[1] // reduce
+    size, scale = s.observe.resolution(W, H)
+    bg = estimate_capture_background(capture, size, s.observe.background_samples, device=device, **kw)
+    sizes = [processing_size(w // reduce, h // reduce, scale)[0] for w, h in capture.image_sizes]
+    folder = write_background(out, capture.camera_names, bg, sizes if len(set(sizes)) > 1 else None)
+    log.info("no background plates: estimated from %d frames at %s, saved to %s", min(s.observe.background_samples, capture.n_frames),
+             "/".join(sorted({f"{w}x{h}" for w, h in sizes})), folder)  # fmt: skip
     return bg
 
 
-def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard: SignalGuard, decode: str) -> dict:
+def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard: SignalGuard, decode: str, reduce: int = 1) -> dict:
     start = int(cfg.capture.start)
     if start >= capture.n_frames:
         raise CaptureError(path, f"capture.start={start} but the capture has {capture.n_frames} frames")
@@ -135,23 +186,26 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     truth = capture.ground_truth
     out.mkdir(parents=True, exist_ok=True)
     tracker = Tracker.build(
-        s, capture.cameras(device=device), capture.fps, height=capture.scene.subject_height,
-        background=_background(s, capture, device, out), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
+        s, capture.cameras(device=device, reduce=reduce), capture.fps, height=capture.scene.subject_height,
+        background=_background(s, capture, device, out, reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
     )  # fmt: skip
     cams = tracker.cameras
     o = cfg.output
-    writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth)
+    # overlay.mp4's views at the processing size, at most half the recorded one (320x240 for 640x480 cameras, as before)
+    video_scale = min(0.5 * reduce, float(s.observe.scale))
+    writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth, video_scale, float(getattr(o, "checkpoint_s", 0.0)))
     # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
     calib_check = None
     if cfg.check.calibration:
         ck = cfg.check
         calib_check = check_capture(
-            capture, tracker.observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold), device=device, logger=log
-        ).to_dict()
+            capture, tracker.observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold),
+            device=device, logger=log, reduce=reduce,
+        ).to_dict()  # fmt: skip
     frames = []
     names = list(capture.camera_names)
     skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
-    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0}
+    t_stage = {"frames": 0.0, "observations": 0.0, "diffusion": 0.0, "likelihood": 0.0, "init": 0.0, "overlays": 0.0, "checkpoints": 0.0}
     t_done: list[float] = []  # when each frame was finished
     at_steady: dict[str, float] = {}
     lik = tracker.likelihood
@@ -160,9 +214,10 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     interrupted = False
     try:
         if decode == "process":
-            stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True))
+            stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True, reduce=reduce))
         else:
-            stream = capture.frames(start=start, stop=stop, device=device, masks=True)
+            stream = capture.frames(start=start, stop=stop, device=device, masks=True, reduce=reduce)
+        joints: list = []  # per frame (J, 3), for the checkpoints of trajectory.trc
         t_wait = time.perf_counter()
         for batch in stream:
             t_stage["frames"] += time.perf_counter() - t_wait  # waiting for the decoded frames
@@ -173,9 +228,13 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             for k, v in f.timings.items():
                 t_stage[k] = t_stage.get(k, 0.0) + v
             frames.append(f)
+            joints.append(f.joints.numpy())
             t2 = time.perf_counter()
             writer.frame(batch.images, cams, batch.index, f.pose)
-            t_stage["overlays"] += time.perf_counter() - t2
+            t3 = time.perf_counter()
+            t_stage["overlays"] += t3 - t2
+            if writer.checkpoint(joints, start):
+                t_stage["checkpoints"] += time.perf_counter() - t3
             bar.update(1)
             t_wait = time.perf_counter()
             t_done.append(t_wait)
@@ -221,7 +280,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         occ = [(x.start - start, x.end - start) for x in capture.scene.occlusions if x.end > start and x.start < stop]
         sub = truth.select(truth.names)
         sub = Trc(sub.names, sub.xyz[start : start + F], sub.rate, sub.frame_numbers[start : start + F], sub.times[start : start + F])
-        metrics = evaluate(J, list(tracker.body.joint_names), sub, cams.to("cpu"), occ, capture.fps)
+        metrics = evaluate(J, list(tracker.body.joint_names), sub, capture.cameras(), occ, capture.fps)  # pixels of the recorded images
         per_frame = metrics.pop("per_frame")
         metrics.update(fps=tracked_fps, fps_steady=fps_steady, frames=F)
         metrics["occlusions"] = [list(x) for x in occ]
@@ -242,6 +301,11 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         "calibration_check": calib_check,
         "skipped_cameras": skipped_summary,
         "capture_warnings": list(capture.warnings),
+        "processing": {  # the one scale of every camera, and each camera's maps (a rig may mix cameras)
+            "scale": float(s.observe.scale) / reduce,
+            "decoded_at": 1.0 / reduce,
+            "sizes": {n: [round(w * s.observe.scale / reduce), round(h * s.observe.scale / reduce)] for n, (w, h) in zip(names, capture.image_sizes)},
+        },
     }
     write_json(out / "run.json", info)
     late = guard.release()

@@ -79,7 +79,9 @@ class Tracker:
         observer: the observation stage (with the capture's background plate, if any).
         likelihood: the likelihood of poses against a frame's maps.
         filter: the factored particle filter.
-        cameras: the capture's cameras at the input resolution.
+        cameras: the capture's cameras at the input resolution (each of its own
+            size where a rig mixes cameras: the images are then padded at the
+            right and bottom to one batch, as ``Capture.frames`` gives them).
         obstacles: the known obstacles (``scene.toml``); model points behind them
             are left out of the scores when ``likelihood.settings.occluders``.
     """
@@ -89,6 +91,8 @@ class Tracker:
         self.cameras = cameras
         self.obstacles = tuple(obstacles or ())
         self._scaled: tuple | None = None  # (cameras at the maps' resolution, occluder depth)
+        groups = {tuple(s) for s in cameras.size.round().long().tolist()}
+        self._sizes = cameras.size.round().long().tolist() if len(groups) > 1 else None  # a mixed rig: each camera's (w, h)
         self.frames = 0
 
     @classmethod
@@ -122,7 +126,7 @@ class Tracker:
 
     def maps(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None) -> FrameMaps:
         """The frame's :class:`~mocap_torch.scores.FrameMaps`: observations, scaled cameras, absent cameras, occluders."""
-        obs = self.observer(images, masks)
+        obs = self.observer(images, masks) if self._sizes is None else self.observer(images, masks, sizes=self._sizes)
         if self._scaled is None:
             cams = self.cameras.scaled(obs.scale)
             occ = None

@@ -366,6 +366,8 @@ class Capture:
         self._bg_size: list[tuple[int, int]] = []
         self.image_sizes: list[tuple[int, int]] = []
 
+        notes: list = []  # (path, what, size, what is assumed) of a camera's files that are off its calibration
+
         def png(path: Path, what: str, cal: tuple[int, int], name: str) -> tuple[tuple[int, int], str]:
             try:
                 got = _png_size(path, what)
@@ -375,17 +377,18 @@ class Capture:
                     raise
                 return cal, "calibration.toml says"
             if note:
-                self._warn(f"{path}: {what} is {got[0]}x{got[1]} but calibration.toml says {cal[0]}x{cal[1]}: {note}")
+                notes.append((path, what, got, note))
             return got, "calibration.toml says" if got == cal else f"the camera's first {what.split()[0]} ({path.name}) is"
 
         for v, c in enumerate(self.calibrations):
             cal, name, src = self._calibrated[v], c.name, self._sources[v]
+            notes.clear()
             if isinstance(src, _ImageSource):
                 src.size, src.says = png(next(p for p in src.paths if p is not None), f"image of camera {name!r}", cal, name)
             else:
                 note = fit_size(src.path, "video", src.size, cal, name)
                 if note:
-                    self._warn(f"{src.path}: video is {src.size[0]}x{src.size[1]} but calibration.toml says {cal[0]}x{cal[1]}: {note}")
+                    notes.append((src.path, "video", src.size, note))
             sizes = [cal, src.size]
             if self.has_masks:
                 size, says = png(next(p for p in self._mask_paths[v] if p is not None), f"mask of camera {name!r}", cal, name)
@@ -399,6 +402,13 @@ class Capture:
             size = (min(w for w, _ in sizes), min(h for _, h in sizes))
             src.crop = size
             self.image_sizes.append(size)
+            said: dict = {}  # one line per camera and assumption: "... (its mask and background too)"
+            for path, what, got, note in notes:
+                said.setdefault((got, note), []).append((path, what))
+            for (got, note), files in said.items():
+                (path, what), rest = files[0], [w.split()[0] for _, w in files[1:]]
+                also = f" (its {' and '.join(rest)} too)" if rest else ""
+                self._warn(f"{path}: {what} is {got[0]}x{got[1]} but calibration.toml says {cal[0]}x{cal[1]}{also}: {note}")
         self.image_size: tuple[int, int] = (max(w for w, _ in self.image_sizes), max(h for _, h in self.image_sizes))
         if len(set(self.image_sizes)) > 1:
             groups: dict[tuple[int, int], list[str]] = {}

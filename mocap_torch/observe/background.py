@@ -14,7 +14,7 @@ from torch import nn
 
 from ..errors import CaptureError
 from ._checks import as_float_images, check_choice, check_images
-from .resize import resize_images
+from .resize import resize_images, resize_rig
 
 __all__ = ["subtract_background", "estimate_background", "estimate_capture_background", "BackgroundSubtraction", "BACKGROUND_METHODS"]
 
@@ -168,7 +168,7 @@ def estimate_background(frames, samples: int = 25) -> torch.Tensor:
     return as_float_images(torch.stack(kept)).median(dim=0).values
 
 
-def estimate_capture_background(capture, size: tuple[int, int], samples: int = 25, device=None) -> torch.Tensor:
+def estimate_capture_background(capture, size: tuple[int, int], samples: int = 25, device=None, reduce: int = 1) -> torch.Tensor:
     """The plate of every camera of a capture that has none, estimated from its frames: ``(V, C, h, w)``.
 
     The estimate samples ``samples`` frames across the capture (evenly, first
@@ -180,18 +180,27 @@ def estimate_capture_background(capture, size: tuple[int, int], samples: int = 2
 
     Args:
         capture: a :class:`~mocap_torch.capture.Capture`.
+        reduce: the frames read shrunk so (``Capture.read``), as the tracker reads them.
+
+    A rig that mixes cameras gets each camera's plate at its own processing size,
+    padded at the right and bottom to ``size`` (as its frames are).
 
     Raises:
         CaptureError: a camera has no usable frame among those sampled.
     """
     n = capture.n_frames
+    W, H = capture.image_size[0] // reduce, capture.image_size[1] // reduce
+    sizes = [(w // reduce, h // reduce) for w, h in getattr(capture, "image_sizes", [capture.image_size] * len(capture.camera_names))]
+    mixed = len(set(sizes)) > 1
+    kw = {"reduce": reduce} if reduce != 1 else {}
     k = max(1, min(int(samples), n))
     idx = sorted(set(torch.linspace(0, n - 1, k, dtype=torch.float64).round().long().tolist()))
     V = len(capture.camera_names)
     kept: list[list[torch.Tensor]] = [[] for _ in range(V)]
     for i in idx:
-        b = capture.read(i, device=device, masks=False)
-        small = (resize_images(b.images, size) * 255.0).round_().clamp_(0, 255).to(torch.uint8)
+        b = capture.read(i, device=device, masks=False, **kw)
+        small = resize_rig(b.images, sizes, size[0] / W) if mixed else resize_images(b.images, size)
+        small = (small * 255.0).round_().clamp_(0, 255).to(torch.uint8)
         for v in range(V):
             if bool(b.present[v]):
                 kept[v].append(small[v])

@@ -12,6 +12,13 @@ the same code), at a processing resolution set by ``scale`` (or ``size``):
    then closing with a ``morph_kernel`` square);
 3. edges (:func:`.edges.edge_map`) and their distance map
    (:func:`.distance.distance_map`), in processing pixels, truncated at ``max_distance``.
+
+A rig that mixes cameras gives its frames padded at the right and bottom to
+one batch (``Capture.image_sizes``) and the cameras' sizes as ``sizes``: each
+camera is then processed on its own part, at the one scale of the batch (so
+that a processing pixel, ``max_distance`` and the scores' temperatures mean the
+same in every camera), and its maps padded likewise with what a model point
+off the image reads: silhouette and edges 0, distance ``max_distance``.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from .background import BACKGROUND_METHODS, _foreground
 from .distance import DISTANCE_METHODS, _METHODS as _DISTANCE, _check_max_distance
 from .edges import EDGE_METHODS, EDGE_MODES, _edges
 from .morphology import _clean
-from .resize import processing_size, resize_images, resize_masks
+from .resize import processing_size, resize_images, resize_masks, resize_rig, size_groups
 
 __all__ = ["Observations", "observe", "ObservationModel", "ObserveSettings"]
 
@@ -91,6 +98,10 @@ class ObserveSettings:
     Attributes:
         scale: processing pixels per input pixel (at most 1); ``size = (w, h)``,
             when given, overrides it.
+        max_side: with ``scale``, the longest side of the processing maps in
+            processing pixels at most: a larger input has its scale halved until
+            it fits (a 1088x1920 video at 0.5 is processed at 0.25, 272x480); None:
+            the scale as given. The default leaves 640x480 and 1280x720 cameras at 0.5.
         threshold, background_method, shadow_range, chroma_threshold: see
             :func:`.background.subtract_background`.
         morph_kernel: odd side of the clean-up's square (1: none).
@@ -104,6 +115,7 @@ class ObserveSettings:
 
     scale: float | None = 0.5
     size: tuple[int, int] | None = None
+    max_side: int | None = 640
     threshold: float = 0.1
     background_method: str = "difference"
     shadow_range: tuple[float, float] = (0.5, 0.95)
@@ -127,6 +139,8 @@ class ObserveSettings:
             raise ValueError("give scale or size, got neither")
         else:
             check_range(self.scale, 0.0, 1.0, "scale", lo_open=True)
+        if self.max_side is not None:
+            check_positive(self.max_side, "max_side", integer=True)
         if not self.threshold >= 0:
             raise ValueError(f"threshold must be non-negative, got {self.threshold!r}")
         if not 0 <= self.shadow_range[0] <= self.shadow_range[1]:
@@ -146,7 +160,31 @@ class ObserveSettings:
 
     def resolution(self, width: int, height: int) -> tuple[tuple[int, int], float]:
         """The processing size ``(w, h)`` and scale for ``width x height`` input (:func:`.resize.processing_size`)."""
-        return processing_size(width, height, None if self.size is not None else self.scale, self.size)
+        if self.size is not None:
+            return processing_size(width, height, None, self.size)
+        return processing_size(width, height, self.rig_scale([(width, height)]))
+
+    def rig_scale(self, sizes) -> float:
+        """The one processing scale of cameras of ``sizes`` ``[(w, h), ...]`` (the batch's, padded, first when they differ).
+
+        ``size`` gives it relative to the largest width; else ``scale``, halved while
+        the largest side exceeds ``max_side`` and every camera's size stays whole.
+
+        Raises:
+            ValueError: a camera whose processing size at that scale is fractional (naming it by its size).
+        """
+        sizes = [(int(w), int(h)) for w, h in sizes]
+        W, H = max(w for w, _ in sizes), max(h for _, h in sizes)
+        if self.size is not None:
+            _, scale = processing_size(W, H, None, self.size)
+        else:
+            scale = float(self.scale)
+            whole = lambda k: all(abs(n * k - round(n * k)) <= 1e-6 * n for wh in sizes for n in wh)  # noqa: E731
+            while self.max_side is not None and max(W, H) * scale > self.max_side and whole(scale / 2) and whole(scale):
+                scale /= 2
+        for w, h in sizes:
+            processing_size(w, h, scale)
+        return scale
 
 
 def observe(
@@ -154,6 +192,7 @@ def observe(
     masks: torch.Tensor | None = None,
     background: torch.Tensor | None = None,
     settings: ObserveSettings | None = None,
+    sizes=None,
     **overrides,
 ) -> Observations:
     """Silhouettes, edges and distance maps of one frame of ``V`` cameras.
@@ -168,12 +207,68 @@ def observe(
             the processing resolution; needed when ``masks`` is None.
         settings: an :class:`ObserveSettings` (defaults when None); keyword
             ``overrides`` replace its fields (``scale=``, ``edges=``, ...).
+        sizes: ``(V, 2)`` each camera's ``(w, h)``, where a rig mixes cameras and
+            the images are padded (see the module docstring); None: all ``(W, H)``.
+            The masks and plate are then at the images' size (padded likewise),
+            or the plate at the processing size (padded at the processing scale).
 
     Returns:
         :class:`Observations` on the images' device.
     """
     settings = settings if settings is not None else ObserveSettings()
-    return _observe(images, masks, background, dataclasses.replace(settings, **overrides) if overrides else settings)
+    s = dataclasses.replace(settings, **overrides) if overrides else settings
+    if _mixed(images, sizes):
+        return _observe_rig(images, masks, background, s, sizes)
+    return _observe(images, masks, background, s)
+
+
+def _mixed(images: torch.Tensor, sizes) -> bool:
+    """Whether ``sizes`` says that the cameras of ``images`` differ from the batch's size."""
+    if sizes is None:
+        return False
+    groups = size_groups(sizes)
+    return not (len(groups) == 1 and next(iter(groups)) == (images.shape[-1], images.shape[-2]))
+
+
+def _observe_rig(images: torch.Tensor, masks, background, s: ObserveSettings, sizes) -> Observations:
+    """:func:`observe` of a padded batch of cameras of ``sizes``: each size on its own, at one scale, padded back."""
+    check_images(images)
+    V, C, H, W = images.shape
+    groups = size_groups(sizes)
+    if len(sizes) != V or any(w > W or h > H for w, h in groups):
+        raise ValueError(f"sizes must give {V} cameras' (w, h) within the images' {W}x{H}, got {list(groups)}")
+    scale = s.rig_scale([(W, H), *groups])
+    (wc, hc), _ = processing_size(W, H, scale)
+    one = dataclasses.replace(s, scale=scale, size=None, max_side=None)
+    dev = images.device
+    if masks is not None:
+        check_masks(masks, "masks", like=images, same_size=False)
+        if tuple(masks.shape[-2:]) not in ((H, W), (hc, wc)):
+            raise ValueError(f"masks must be {W}x{H} (the images') or {wc}x{hc} (processed) for a mixed rig, got {tuple(masks.shape)}")
+    if background is not None:
+        check_images(background, "background")
+        if background.shape[:2] != images.shape[:2] or tuple(background.shape[-2:]) not in ((H, W), (hc, wc)):
+            raise ValueError(f"background must have shape {(V, C, H, W)} or {(V, C, hc, wc)}, got {tuple(background.shape)}")
+    sil = torch.zeros((V, 1, hc, wc), dtype=torch.float32, device=dev)
+    edges = torch.zeros_like(sil)
+    dist = torch.full_like(sil, s.max_distance)
+    area = torch.zeros(V, dtype=torch.float32, device=dev)
+
+    def part(x, w, h, pw, ph, idx):
+        if x is None:
+            return None
+        x = x.to(dev)
+        return x[idx, :, :h, :w] if tuple(x.shape[-2:]) == (H, W) else x[idx, :, :ph, :pw]
+
+    for (w, h), idx in groups.items():
+        (pw, ph), _ = processing_size(w, h, scale)
+        o = _observe(images[idx, :, :h, :w], part(masks, w, h, pw, ph, idx), None if masks is not None else part(background, w, h, pw, ph, idx), one)
+        for j, v in enumerate(idx):
+            sil[v, :, :ph, :pw] = o.silhouette[j]
+            edges[v, :, :ph, :pw] = o.edges[j]
+            dist[v, :, :ph, :pw] = o.distance[j]
+            area[v] = o.silhouette_area[j]
+    return Observations(silhouette=sil, edges=edges, distance=dist, scale=scale, size=(wc, hc), silhouette_area=area)
 
 
 def _observe(images: torch.Tensor, masks, background, s: ObserveSettings) -> Observations:
@@ -254,23 +349,33 @@ class ObservationModel(nn.Module):
         self.background = background
         self._bg_cache = None
 
-    def _resized_background(self, images: torch.Tensor) -> torch.Tensor | None:
+    def _resized_background(self, images: torch.Tensor, sizes=None) -> torch.Tensor | None:
         bg = self.background
         if bg is None:
             return None
-        (w, h), _ = self.settings.resolution(images.shape[-1], images.shape[-2])
-        key = (bg.data_ptr(), tuple(bg.shape), images.device, (w, h), tuple(images.shape[-2:]))
+        W, H = images.shape[-1], images.shape[-2]
+        mixed = _mixed(images, sizes)
+        if mixed:
+            groups = size_groups(sizes)
+            scale = self.settings.rig_scale([(W, H), *groups])
+            (w, h), _ = processing_size(W, H, scale)
+        else:
+            (w, h), scale = self.settings.resolution(W, H)
+        key = (bg.data_ptr(), tuple(bg.shape), images.device, (w, h), tuple(images.shape[-2:]), mixed and tuple(size_groups(sizes)))
         if self._bg_cache is None or self._bg_cache[0] != key:
             if bg.shape[-2:] == images.shape[-2:]:
-                small = resize_images(bg.to(images.device), (w, h))
+                small = resize_rig(bg.to(images.device), sizes, scale) if mixed else resize_images(bg.to(images.device), (w, h))
             else:
                 small = bg.to(images.device)  # already at processing size, or observe() reports the mismatch
             self._bg_cache = (key, small)
         return self._bg_cache[1]
 
-    def forward(self, images: torch.Tensor, masks: torch.Tensor | None = None) -> Observations:
-        """``images (V, C, H, W)``, optional ``masks (V, 1, H, W)`` -> :class:`Observations`."""
-        return _observe(images, masks, self._resized_background(images) if masks is None else None, self.settings)
+    def forward(self, images: torch.Tensor, masks: torch.Tensor | None = None, sizes=None) -> Observations:
+        """``images (V, C, H, W)``, optional ``masks (V, 1, H, W)`` -> :class:`Observations`; ``sizes``: see :func:`observe`."""
+        bg = self._resized_background(images, sizes) if masks is None else None
+        if _mixed(images, sizes):
+            return _observe_rig(images, masks, bg, self.settings, sizes)
+        return _observe(images, masks, bg, self.settings)
 
     def extra_repr(self) -> str:
         s = self.settings

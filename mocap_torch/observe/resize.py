@@ -14,6 +14,11 @@ modes used here follow it:
 
 So the caller scales the intrinsics with ``cameras.scaled(obs.scale)`` and projects
 into the processing-resolution maps directly.
+
+A rig that mixes cameras (:func:`resize_rig`) has its images padded at the right
+and bottom to one batch; each camera is resized on its own part, by the same
+scale, and the results padded likewise, so that no padding is blended into an
+image's last pixels.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import torch.nn.functional as F
 
 from ._checks import as_bool_masks, as_float_images, check_images, check_masks
 
-__all__ = ["processing_size", "resize_images", "resize_masks"]
+__all__ = ["processing_size", "resize_images", "resize_masks", "resize_rig", "size_groups"]
 
 
 def processing_size(
@@ -110,3 +115,35 @@ def resize_masks(masks: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     if tuple(masks.shape[-2:]) == (size[1], size[0]):
         return as_bool_masks(masks)
     return resize_images(masks.float() if masks.dtype == torch.bool else masks, size) >= 0.5
+
+
+def size_groups(sizes) -> dict[tuple[int, int], list[int]]:
+    """The cameras of each image size: ``{(w, h): [v, ...]}`` from ``sizes`` ``(V, 2)`` (a tensor or pairs)."""
+    if isinstance(sizes, torch.Tensor):
+        sizes = sizes.round().long().tolist()
+    groups: dict[tuple[int, int], list[int]] = {}
+    for v, (w, h) in enumerate(sizes):
+        groups.setdefault((int(w), int(h)), []).append(v)
+    return groups
+
+
+def resize_rig(images: torch.Tensor, sizes, scale: float, fill: float = 0.0) -> torch.Tensor:
+    """Resize a padded batch ``(V, C, H, W)`` whose camera ``v`` fills its top-left ``sizes[v] = (w, h)`` by ``scale``.
+
+    Each camera's part is resized on its own (:func:`resize_images`) and the
+    results padded at the right and bottom with ``fill`` to the batch's size
+    at that scale (:func:`processing_size`, which must be whole, as each camera's).
+    """
+    check_images(images, "images", channels=range(1, 1 << 16))
+    V, C, H, W = images.shape
+    (wc, hc), scale = processing_size(W, H, scale=scale)
+    groups = size_groups(sizes)
+    if len(groups) == 1 and next(iter(groups)) == (W, H):
+        return resize_images(images, (wc, hc))
+    out = torch.full((V, C, hc, wc), float(fill), dtype=torch.float32 if not images.is_floating_point() else images.dtype, device=images.device)
+    for (w, h), idx in groups.items():
+        size, _ = processing_size(w, h, scale=scale)
+        small = resize_images(images[idx, :, :h, :w], size)
+        for j, v in enumerate(idx):
+            out[v, :, : size[1], : size[0]] = small[j]
+    return out
