@@ -113,6 +113,20 @@ def resume_command(next_start: int, remaining: int | None, out: Path) -> str:
     return "mocap-track " + " ".join(shlex.quote(a) for a in keep)
 
 
+# keys added after runs were stored, at the value that computes what those runs computed: left out of
+# the hash there, so that a stored run of a config without them is still recognised as this config's
+_LATER_KEYS = {
+    ("observe", "max_side"): 640, ("capture", "reduce"): True, ("likelihood", "p_form"): "paper",
+    ("filter", "refine"): "none", ("filter", "limb_search"): 0, ("body", "shape"): "none",
+}  # fmt: skip
+# the keys that mean nothing while such a key is at that value: left out with it
+_DEPENDENT = {
+    ("filter", "refine"): ("refine_steps", "refine_step_size", "refine_k", "refine_prior", "refine_blur"),
+    ("filter", "limb_search"): ("limb_parts",),
+    ("body", "shape"): ("shape_seconds", "shape_frames"),
+}
+
+
 def config_hash(cfg) -> str:
     """A hash of everything that decides a run's result (the config without output and launcher settings)."""
     d = OmegaConf.to_container(cfg, resolve=True)
@@ -122,6 +136,11 @@ def config_hash(cfg) -> str:
     d.get("device", {}).pop("threads", None)
     if o.get("smooth", "none") != "none":  # smoothing changes trajectory.trc; left out when off, so older runs keep their hash
         d["output.smooth"] = {k: o.get(k) for k in ("smooth", "smooth_cutoff", "smooth_order")}
+    for (node, key), default in _LATER_KEYS.items():
+        if isinstance(d.get(node), dict) and key in d[node] and d[node][key] == default:
+            d[node].pop(key)
+            for k in _DEPENDENT.get((node, key), ()):
+                d[node].pop(k, None)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

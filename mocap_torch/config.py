@@ -84,6 +84,7 @@ class CaptureConfig:
     frames: Optional[int] = None  # track only the first N frames
     start: int = 0
     decode: str = "process"  # process: frames decoded in a child process (no GIL shared with the tracker); thread: in threads of this one
+    reduce: bool = True  # videos decoded straight to the processing size when it is 1/2, 1/4 ... of theirs (the decoder's area filter); false: full size, resized after
 
 
 @dataclass
@@ -115,6 +116,7 @@ class OutputConfig:
     smooth: str = "none"  # none | butterworth: zero-lag low-pass of trajectory.trc (trajectory_raw.trc keeps the tracked one); mocap_torch.smooth
     smooth_cutoff: float = 6.0  # Hz, the Butterworth's cut-off (below half the frame rate)
     smooth_order: int = 4  # order of the whole zero-lag filter (even: half of it forwards, half backwards)
+    checkpoint_s: float = 5.0  # trajectory.trc rewritten (atomically) this often while tracking, so a killed run keeps its frames (0: at the end only)
 
 
 @dataclass
@@ -238,6 +240,9 @@ def validate(cfg) -> TrackSettings:
     if cfg.output.overlay_every < 0:
         raise ConfigError(f"output.overlay_every must be >= 0, got {cfg.output.overlay_every}")
     smoothing(cfg)
+    ckpt = getattr(cfg.output, "checkpoint_s", 0.0)
+    if not (isinstance(ckpt, (int, float)) and ckpt >= 0 and ckpt == ckpt and ckpt != float("inf")):
+        raise ConfigError(f"output.checkpoint_s must be a number of seconds >= 0, got {ckpt!r}")
     ck = getattr(cfg, "check", None)  # None: a config saved before the check existed
     if ck is not None:
         _build("check.", check_positive, value=ck.calibration_frames, what="calibration_frames", integer=True)
