@@ -38,13 +38,14 @@ from tqdm import tqdm
 from .bookkeeping import (
     STEADY_AFTER, SignalGuard, config_hash, discard_hydra_only, git_commit, is_complete, provenance, resume_command, steady_fps,
 )  # fmt: skip
-from .calibcheck import check_capture
+from .calibcheck import check_capture, frame_indices
 from .capture import Trc, load_capture
 from .capture.prefetch import can_spawn, process_frames
 from .config import ConfigError, TrackSettings, register, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
 from .observe import estimate_capture_background
+from .observe.person import PersonModelMissing, person_detections, person_model_available
 from .outputs import RunWriter, write_background, write_json
 from .paths import config_dir
 from .scores import allow_recompiles
@@ -115,10 +116,55 @@ def run(cfg, out_dir: str | Path) -> dict:
         capture.close()
 
 
+def _uses_person(s: TrackSettings, capture) -> bool:
+    """Whether the run needs the person model: ``observe.silhouette=person``, K, or ``auto`` on a capture without masks where it is installed.
+
+    Fails (:class:`~mocap_torch.config.ConfigError`) when it is asked for and not
+    installed, and when ``observe.silhouette=masks`` but the capture has none.
+    """
+    source = s.observe.silhouette
+    if source == "masks" and not capture.has_masks:
+        raise ConfigError(f"observe.silhouette=masks but {capture.root} has no masks/ (use auto, background or person)")
+    wanted = [w for w, on in (("observe.silhouette=person", source == "person"), ("scores with K", "K" in s.likelihood.selected)) if on]
+    if wanted:
+        if not person_model_available():
+            raise ConfigError(f"{' and '.join(wanted)} need the person model, which is not installed: pip install -e \".[person]\" (mediapipe==0.10.14)")
+        return True
+    return source == "auto" and not capture.has_masks and person_model_available()
+
+
+def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progress: bool):
+    """The person model over the frames tracked, cached in the run folder (and the shared cache): (detections, seconds) or (None, 0)."""
+    if not _uses_person(s, capture):
+        return None, 0.0
+    t0 = time.perf_counter()
+    size, _ = s.observe.resolution(*capture.image_size)
+    try:
+        d = person_detections(capture, size, start, stop, run_dir=out, progress=progress)
+    except PersonModelMissing as e:
+        raise ConfigError(str(e)) from None
+    return d, time.perf_counter() - t0
+
+
+class _IndexedObserver:
+    """The tracker's observation stage for the calibration check, which reads frames ``indices`` in order (the person model's masks need the index)."""
+
+    def __init__(self, tracker: Tracker, indices) -> None:
+        self.tracker, self.indices = tracker, iter(indices)
+
+    def __call__(self, images, masks=None):
+        return self.tracker.observe(images, masks, next(self.indices, None))[0]
+
+
 def _background(s: TrackSettings, capture, device, out: Path):
-    """The plate: ``background/`` if the capture has one, else estimated from the frames and saved to the run folder."""
+    """The plate: ``background/`` if the capture has one, else estimated from the frames and saved to the run folder.
+
+    None where the silhouettes do not need one: the capture's masks (``auto``,
+    ``masks``) or the person model's (``person``).
+    """
     bg = capture.background(device=device)
-    if bg is not None or capture.has_masks:
+    source = s.observe.silhouette
+    if bg is not None or source == "person" or (capture.has_masks and source in ("auto", "masks")):
         return bg
     size, _ = s.observe.resolution(*capture.image_size)
     bg = estimate_capture_background(capture, size, s.observe.background_samples, device=device)
@@ -133,20 +179,23 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         raise CaptureError(path, f"capture.start={start} but the capture has {capture.n_frames} frames")
     stop = capture.n_frames if cfg.capture.frames is None else min(capture.n_frames, start + int(cfg.capture.frames))
     truth = capture.ground_truth
+    _uses_person(s, capture)  # a wrong choice fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
+    o = cfg.output
+    person, person_s = _person(s, capture, start, stop, out, o.progress)
     tracker = Tracker.build(
         s, capture.cameras(device=device), capture.fps, height=capture.scene.subject_height,
-        background=_background(s, capture, device, out), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
+        background=_background(s, capture, device, out), obstacles=capture.scene.obstacles, seed=int(cfg.seed), person=person,
     )  # fmt: skip
     cams = tracker.cameras
-    o = cfg.output
     writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth)
     # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
     calib_check = None
     if cfg.check.calibration:
         ck = cfg.check
+        observer = tracker.observer if person is None else _IndexedObserver(tracker, frame_indices(capture.n_frames, capture.fps, start, int(ck.calibration_frames), 1.0))
         calib_check = check_capture(
-            capture, tracker.observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold), device=device, logger=log
+            capture, observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold), device=device, logger=log
         ).to_dict()
     frames = []
     names = list(capture.camera_names)
@@ -242,6 +291,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         "calibration_check": calib_check,
         "skipped_cameras": skipped_summary,
         "capture_warnings": list(capture.warnings),
+        "person_model": _person_summary(person, person_s, frames),
     }
     write_json(out / "run.json", info)
     late = guard.release()
@@ -259,6 +309,21 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             f"  {resume_command(start + F, remaining, out)}"
         )
     return summary
+
+
+def _person_summary(person, seconds: float, frames) -> dict | None:
+    """run.json's ``person_model``: the detector, how often it found the subject (and agreed with the estimate), its cost."""
+    if person is None:
+        return None
+    views = [f.person_views for f in frames if f.person_views >= 0]
+    V = person.keypoints.shape[1]
+    return {
+        "detector": person.detector,
+        "cache_key": person.key,
+        "found_rate": person.detection_rate(),
+        "used_rate": float(sum(views) / (V * len(views))) if views else None,
+        "seconds": seconds,
+    }
 
 
 def _skipped_text(skipped: dict, frames: int) -> str:

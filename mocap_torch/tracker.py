@@ -30,6 +30,7 @@ from .cameras import Cameras
 from .config import TrackSettings, settings as track_settings
 from .filter import FactoredFilter
 from .observe import ObservationModel
+from .observe.person import PersonDetections, agrees_with_estimate, map_keypoints
 from .refine import ShapeFit, fit_shape
 from .render.occluders import obstacle_depth
 from .scores import FrameMaps, Likelihood
@@ -56,6 +57,7 @@ class TrackedFrame:
             ``unseen`` (fewer than two cameras see the subject); ``reinit``.
         cameras_skipped: the cameras absent from this frame (missing, blank, unreadable).
         timings: seconds per stage (``observations``, ``diffusion``, ``likelihood``, ``init``).
+        person_views: cameras where the person model found the tracked subject (-1: no person model).
     """
 
     index: int
@@ -69,6 +71,7 @@ class TrackedFrame:
     flag: str
     cameras_skipped: tuple[str, ...] = ()
     timings: dict = field(default_factory=dict)
+    person_views: int = -1
 
 
 class Tracker:
@@ -82,13 +85,26 @@ class Tracker:
         cameras: the capture's cameras at the input resolution.
         obstacles: the known obstacles (``scene.toml``); model points behind them
             are left out of the scores when ``likelihood.settings.occluders``.
+        person: the person model's results for the capture
+            (:func:`~mocap_torch.observe.person.person_detections`), or None: its
+            masks go to the observation stage and its keypoints to K, for the frames
+            it covers (pass the frame ``index`` to :meth:`step`). Only the tracked
+            subject counts: a camera's detection is used only while it agrees with
+            the previous estimate (:func:`~mocap_torch.observe.person.agrees_with_estimate`;
+            every detection at the start and after a frame fewer than two cameras saw).
     """
 
-    def __init__(self, body: BodyModel, observer: ObservationModel, likelihood: Likelihood, filter: FactoredFilter, cameras: Cameras, obstacles=()):
+    def __init__(
+        self, body: BodyModel, observer: ObservationModel, likelihood: Likelihood, filter: FactoredFilter, cameras: Cameras, obstacles=(),
+        person: PersonDetections | None = None,
+    ):  # fmt: skip
         self.body, self.observer, self.likelihood, self.filter = body, observer, likelihood, filter
         self.cameras = cameras
         self.obstacles = tuple(obstacles or ())
+        self.person = person
         self._scaled: tuple | None = None  # (cameras at the maps' resolution, occluder depth)
+        self._last_joints: torch.Tensor | None = None  # the previous estimate's joints: which detection is the subject
+        self._person_views = -1
         self.frames = 0
 
     @classmethod
@@ -102,6 +118,7 @@ class Tracker:
         background: torch.Tensor | None = None,
         obstacles=(),
         seed: int = 0,
+        person: PersonDetections | None = None,
     ) -> "Tracker":
         """A tracker from settings objects; ``height`` (metres) scales the body when ``s.height`` is None."""
         device = cameras.device
@@ -109,7 +126,7 @@ class Tracker:
         likelihood = Likelihood(body, s.likelihood, compile=s.compile, profile=s.profile)
         filt = FactoredFilter(body, likelihood, s.diffusion, fps, s.filter, seed=seed)
         observer = ObservationModel(s.observe, background=background).to(device)
-        return cls(body, observer, likelihood, filt, cameras, obstacles)
+        return cls(body, observer, likelihood, filt, cameras, obstacles, person)
 
     @classmethod
     def from_config(cls, cfg, capture, device=None, background: torch.Tensor | None = None) -> "Tracker":
@@ -120,9 +137,31 @@ class Tracker:
             background=background, obstacles=capture.scene.obstacles, seed=int(cfg.seed),
         )  # fmt: skip
 
-    def maps(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None) -> FrameMaps:
-        """The frame's :class:`~mocap_torch.scores.FrameMaps`: observations, scaled cameras, absent cameras, occluders."""
-        obs = self.observer(images, masks)
+    def _person(self, index: int | None, present: torch.Tensor | None):
+        """Frame ``index``'s person model results, the cameras that disagree with the estimate left out: (landmarks, masks, found) or None."""
+        if self.person is None or index is None or not self.person.covers(int(index)):
+            self._person_views = -1
+            return None
+        device = self.cameras.device
+        lm, pmask, found = self.person.frame(int(index), device)
+        if present is not None:
+            found = found & present.to(device=device, dtype=torch.bool)
+        if self._last_joints is not None:
+            uv, _ = self.cameras.project(self._last_joints.to(device=device, dtype=self.cameras.dtype))  # (J, V, 2)
+            found = found & agrees_with_estimate(lm.to(uv.dtype), uv.transpose(0, 1))
+        self._person_views = int(found.sum())
+        return lm, pmask, found
+
+    def observe(self, images: torch.Tensor, masks: torch.Tensor | None = None, index: int | None = None, present: torch.Tensor | None = None):
+        """The frame's :class:`~mocap_torch.observe.Observations` (with the person model's masks of frame ``index``), and its person results."""
+        person = self._person(index, present)
+        if person is None:
+            return self.observer(images, masks), None
+        return self.observer(images, masks, person[1], person[2]), person
+
+    def maps(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None) -> FrameMaps:
+        """The frame's :class:`~mocap_torch.scores.FrameMaps`: observations, scaled cameras, absent cameras, occluders, keypoints."""
+        obs, person = self.observe(images, masks, index, present)
         if self._scaled is None:
             cams = self.cameras.scaled(obs.scale)
             occ = None
@@ -133,13 +172,22 @@ class Tracker:
         weight = None
         if present is not None and not bool(present.all()):
             weight = present.to(device=obs.silhouette.device, dtype=obs.silhouette.dtype)  # absent cameras: flat scores
-        return FrameMaps.from_observations(obs, cams, camera_weight=weight, occluder_depth=occ, max_distance=self.observer.max_distance)
+        kp = size = None
+        if person is not None and "K" in self.likelihood.selected:
+            lm, _, found = person
+            lm = torch.where(found[:, None, None], lm, torch.full_like(lm, float("nan")))
+            kp, size = map_keypoints(lm, self.body.joint_names, obs.scale)
+            kp, size = kp.to(obs.silhouette.device), size.to(obs.silhouette.device)
+        return FrameMaps.from_observations(
+            obs, cams, camera_weight=weight, occluder_depth=occ, max_distance=self.observer.max_distance, keypoints=kp, keypoint_size=size
+        )
 
     def reset(self) -> None:
         """Forget the filter's state: the next frame is searched for anew."""
         self.filter.particles = self.filter.log_w = None
         self.filter.history.clear()
         self.filter._low_fit = 0
+        self._last_joints = None
         self.frames = 0
 
     def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, **fit) -> ShapeFit | None:
@@ -153,7 +201,7 @@ class Tracker:
         """
         seen = []
         for b in batches:
-            maps = self.maps(b.images, b.masks, b.present)
+            maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
             res = self.filter.step(maps)
             if res.seen >= min_cameras and not res.reinitialised:
                 seen.append((maps, res.pose))
@@ -168,16 +216,18 @@ class Tracker:
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""
         t0 = time.perf_counter()
-        maps = self.maps(images, masks, present)
+        maps = self.maps(images, masks, present, index)
         t1 = time.perf_counter()
         res = self.filter.step(maps)
         pose = res.pose
         joints = self.body.joints(pose[None])[0]
         flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
         timings = {"observations": t1 - t0, **res.timings}
+        # the next frame's detections must agree with this estimate, unless too few cameras saw it
+        self._last_joints = None if flag == "unseen" else joints.detach()
         out = TrackedFrame(
             self.frames if index is None else int(index), pose.cpu(), joints.cpu(), res.fit, res.ess, res.seen,
-            res.reinitialised, res.turned, flag, tuple(skipped), timings,
+            res.reinitialised, res.turned, flag, tuple(skipped), timings, self._person_views,
         )  # fmt: skip
         self.frames += 1
         return out

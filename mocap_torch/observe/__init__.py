@@ -12,13 +12,16 @@ Pure functions plus thin modules (kornia style), batched over cameras ``V``
 - :func:`distance_map` / :class:`DistanceMap` (``"fast" | "coarse" | "scipy" |
   "kornia" | "opencv"``);
 - :func:`observe` / :class:`ObservationModel` -> :class:`Observations`, the whole
-  stage at a processing resolution (:mod:`.resize`: the convention of ``Cameras.scaled``).
+  stage at a processing resolution (:mod:`.resize`: the convention of ``Cameras.scaled``);
+  ``silhouette=`` one of :data:`SILHOUETTE_SOURCES`;
+- :mod:`.person`: the optional person model (silhouettes and 2D joints without a
+  plate; ``pip install -e ".[person]"``), run once per capture and cached.
 """
 
 from .background import BACKGROUND_METHODS, BackgroundSubtraction, estimate_background, estimate_capture_background, subtract_background
 from .distance import DISTANCE_METHODS, DistanceMap, distance_map, squared_distance_truncated
 from .edges import EDGE_METHODS, EDGE_MODES, EdgeMap, edge_map, sobel_gradient, to_grey
-from .model import ObservationModel, Observations, ObserveSettings, observe
+from .model import SILHOUETTE_SOURCES, ObservationModel, Observations, ObserveSettings, combine_person, observe
 from .morphology import CleanMask, clean_mask, closing, dilate, erode, mask_boundary, opening
 from .resize import processing_size, resize_images, resize_masks
 
@@ -34,6 +37,8 @@ __all__ = [
     "ObservationModel",
     "Observations",
     "ObserveSettings",
+    "SILHOUETTE_SOURCES",
+    "combine_person",
     "clean_mask",
     "closing",
     "dilate",

@@ -7,6 +7,11 @@ For one camera and one particle (a candidate pose):
   other (``N = A_model + A_silhouette - 2 I``).
 - **C**, chamfer: ``C = -(1/n) sum_i d_i`` over the ``n`` outline pixels of the
   projected model, ``d`` the distance map of the image edges.
+- **K**, 2D keypoints (not the paper's): ``K = -(sum_j c_j log(1 + d_j^2 / s^2)) / sum_j c_j``
+  over the joints ``j`` a keypoint detector found in the camera, ``d_j`` the
+  pixel distance between the projected joint and the detection, ``c_j`` its
+  confidence, ``s`` the detector's error scale (a fraction of the detected
+  person's height): a robust (Cauchy) mean, 0 for a camera with no keypoints.
 - **O**, orientation pseudo-observation (torso only):
   ``O = -theta^2 * |P_t - P_{t-m}|``, ``theta`` the angle between the
   particle's heading and the subject's displacement over the tracker's last
@@ -29,7 +34,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-__all__ = ["lookup", "gather_nearest", "pixel_score", "chamfer_score", "orientation_score", "fuse"]
+__all__ = ["lookup", "gather_nearest", "pixel_score", "chamfer_score", "orientation_score", "keypoint_score", "fuse"]
 
 
 def _check_map(x: torch.Tensor, name: str) -> None:
@@ -130,11 +135,33 @@ def orientation_score(heading: torch.Tensor, displacement: torch.Tensor | None) 
     return -(theta**2) * speed
 
 
+def keypoint_score(uv: torch.Tensor, visible: torch.Tensor | None, keypoints: torch.Tensor, scale: torch.Tensor, joint_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """K ``(P, V)``: projected joints against detected keypoints, a confidence-weighted robust mean.
+
+    Args:
+        uv: ``(P, V, J, 2)`` the particles' joints projected, pixels.
+        visible: ``(P, V, J)`` the joint is in front of the camera (None: all).
+        keypoints: ``(V, J, 3)`` the detections ``(u, v, confidence)``, confidence 0
+            for a joint the detector did not give.
+        scale: ``(V,)`` pixels, the distance at which a joint's term is ``log 2``.
+        joint_weight: ``(J,)`` which joints take part (a partial body), None: all.
+
+    ``K = -(sum_j c_j log(1 + |uv_j - k_j|^2 / s^2)) / sum_j c_j``; 0 where a camera has no keypoint.
+    """
+    c = keypoints[..., 2][None]  # (1, V, J)
+    if joint_weight is not None:
+        c = c * joint_weight.view(1, 1, -1)
+    if visible is not None:
+        c = c * visible.to(c.dtype)
+    d2 = ((uv - keypoints[None, ..., :2]) ** 2).sum(-1) / (scale.view(1, -1, 1) ** 2)
+    return -(c * torch.log1p(d2)).sum(-1) / c.sum(-1).clamp_min(1e-6)
+
+
 def fuse(scores: dict[str, torch.Tensor], temperatures: dict[str, float]) -> torch.Tensor:
     """Softmax fusion in log space.
 
     Args:
-        scores: name -> ``(P, V)`` per-camera scores (P, C) or ``(P,)`` (O).
+        scores: name -> ``(P, V)`` per-camera scores (P, C, K) or ``(P,)`` (O).
         temperatures: name -> temperature.
 
     Returns:

@@ -6,6 +6,10 @@ look at) to log weights ``(P,)``. Every use of P and C goes through it and
 its one kernel (:mod:`.kernel`): the particle weights, the fit of an
 estimate and the initialisation search.
 
+K (2D keypoints, not the paper's) goes through it too: the poses' joints
+projected against the frame's detected keypoints (``FrameMaps.keypoints``),
+batched over particles x cameras x joints.
+
 Settings that decide the result live in the frozen :class:`LikelihoodSettings`;
 ``compile`` and ``profile`` (how fast, and whether it is timed) are apart.
 """
@@ -24,21 +28,21 @@ from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
-from .functional import PIXEL_FORMS, fuse, pixel_score
+from .functional import PIXEL_FORMS, fuse, keypoint_score, pixel_score
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
-from .modules import ChamferScore, OrientationScore, PixelScore
+from .modules import ChamferScore, KeypointScore, OrientationScore, PixelScore
 
 __all__ = ["SCORE_NAMES", "parse_scores", "Temperatures", "LikelihoodSettings", "FrameMaps", "Likelihood", "PATHS"]
 
-SCORE_NAMES = ("P", "C", "O")
+SCORE_NAMES = ("P", "C", "O", "K")
 PATHS = ("samples", "dense")
 
 
 def parse_scores(selection: str) -> tuple[str, ...]:
-    """``"PCO"`` -> ``("P", "C", "O")``; any non-empty subset in any order, each letter once."""
+    """``"PCO"`` -> ``("P", "C", "O")``; any non-empty subset of P, C, O, K in any order, each letter once."""
     sel = str(selection).strip().upper()
     if not sel or any(c not in SCORE_NAMES for c in sel) or len(set(sel)) != len(sel):
-        raise ValueError(f"scores must be a non-empty subset of P, C, O such as PCO, PC, PO, P, C; got {selection!r}")
+        raise ValueError(f"scores must be a non-empty subset of P, C, O, K such as PCO, PC, PO, P, C, PCOK; got {selection!r}")
     return tuple(c for c in SCORE_NAMES if c in sel)
 
 
@@ -49,13 +53,14 @@ class Temperatures:
     P: float = 0.3
     C: float = 1.0
     O: float = 0.05
+    K: float = 0.5
 
     def __post_init__(self) -> None:
-        for k in ("P", "C", "O"):
+        for k in SCORE_NAMES:
             check_positive(getattr(self, k), k)
 
     def as_dict(self) -> dict[str, float]:
-        return {"P": self.P, "C": self.C, "O": self.O}
+        return {"P": self.P, "C": self.C, "O": self.O, "K": self.K}
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,12 @@ class LikelihoodSettings:
             in blocks of this many, whose per-point buffers stay in the caches
             (in one call, 4,000 particles ran about 25 % slower per particle
             than 1,000 on our 2-core machines). It does not change the values.
+        keypoint_sigma: K's error scale, a fraction of the detected person's
+            height in the image (a joint that far from its detection scores ``log 2``).
+        keypoint_mirror: K takes, per particle and camera, the better of the
+            detection and its mirror (left and right exchanged): BlazePose swapped
+            the sides in 3-33 % of its detections on our scenes, so K does not
+            tell left from right (P and C cannot either; O and the motion do).
     """
 
     scores: str = "PCO"
@@ -95,6 +106,8 @@ class LikelihoodSettings:
     occluders: bool = True
     p_form: str = "paper"
     chunk: int = 1024
+    keypoint_sigma: float = 0.05
+    keypoint_mirror: bool = True
 
     def __post_init__(self) -> None:
         parse_scores(self.scores)
@@ -106,6 +119,7 @@ class LikelihoodSettings:
         for k in ("n_along", "n_across", "n_outline", "chunk"):
             check_positive(getattr(self, k), k, integer=True)
         check_positive(self.sigma, "sigma")
+        check_positive(self.keypoint_sigma, "keypoint_sigma")
 
     @property
     def selected(self) -> tuple[str, ...]:
@@ -126,6 +140,10 @@ class FrameMaps:
             dropped ones (their scores are flat).
         occluder_depth: ``(V, 1, H, W)`` camera depth of known obstacles (inf
             where none), or None: model points behind them are left out.
+        keypoints: ``(V, J, 3)`` detected 2D joints ``(u, v, weight)`` in the maps'
+            pixels, in the body's ``joint_names`` order, weight 0 where there is
+            none (:func:`~mocap_torch.observe.person.map_keypoints`), or None: no K.
+        keypoint_size: ``(V,)`` the detected person's height in pixels (K's scale).
     """
 
     cameras: Cameras
@@ -135,16 +153,18 @@ class FrameMaps:
     max_distance: float
     camera_weight: torch.Tensor | None = None
     occluder_depth: torch.Tensor | None = None
+    keypoints: torch.Tensor | None = None
+    keypoint_size: torch.Tensor | None = None
 
     @classmethod
-    def from_observations(cls, obs, cameras: Cameras, camera_weight=None, occluder_depth=None, max_distance=None) -> "FrameMaps":
+    def from_observations(cls, obs, cameras: Cameras, camera_weight=None, occluder_depth=None, max_distance=None, keypoints=None, keypoint_size=None) -> "FrameMaps":
         sil = obs.silhouette
         dist = obs.distance
         area = getattr(obs, "silhouette_area", None)
         if area is None:
             area = sil.sum((1, 2, 3))
         md = float(dist.amax()) if max_distance is None else float(max_distance)
-        return cls(cameras, sil, dist, area, md, camera_weight, occluder_depth)
+        return cls(cameras, sil, dist, area, md, camera_weight, occluder_depth, keypoints, keypoint_size)
 
 
 def allow_recompiles(limit: int = 64) -> None:
@@ -185,6 +205,9 @@ class Likelihood(nn.Module):
         self.selected = self.settings.selected
         T = self.settings.temperatures
         self.P, self.C, self.O = PixelScore(T.P, self.settings.p_form), ChamferScore(T.C), OrientationScore(T.O)
+        self.K = KeypointScore(T.K, self.settings.keypoint_sigma)
+        self._joint_weights: dict = {}
+        self._joint_dofs: torch.Tensor | None = None
         self.profile = bool(profile)
         self.timings: dict[str, float] = {}
         self._part_weights: dict = {}
@@ -200,7 +223,7 @@ class Likelihood(nn.Module):
 
     @property
     def temperatures(self) -> dict[str, float]:
-        return {"P": self.P.temperature, "C": self.C.temperature, "O": self.O.temperature}
+        return {"P": self.P.temperature, "C": self.C.temperature, "O": self.O.temperature, "K": self.K.temperature}
 
     # ------------------------------------------------------------ stages
     def _tick(self, stage: str, t0: float) -> None:
@@ -283,6 +306,67 @@ class Likelihood(nn.Module):
             self._part_weights[key] = w
         return w
 
+    def joint_weight(self, parts=None) -> torch.Tensor:
+        """``(J,)`` 1 for the joints a partial body places (all when ``parts`` is None), cached per selection.
+
+        A joint counts when every degree of freedom that moves it belongs to a
+        factor whose parts are all selected (found once by moving each degree of
+        freedom: the body's internals are not needed).
+        """
+        key = (None if parts is None else tuple(sorted(int(p) for p in parts)), self.body.device, self.body.dtype)
+        w = self._joint_weights.get(key)
+        if w is None:
+            J = len(self.body.joint_names)
+            if parts is None:
+                w = torch.ones(J, dtype=self.body.dtype, device=self.body.device)
+            else:
+                if self._joint_dofs is None:
+                    D = self.body.D
+                    with torch.no_grad():  # away from straight limbs, where a rotation might move nothing
+                        q0 = self.body.zero_pose(1)
+                        rot = torch.ones(D, dtype=q0.dtype, device=q0.device)
+                        rot[list(self.body.position_dofs)] = 0.0
+                        q0 = self.body.clamp(q0 + 0.3 * rot)
+                        q = q0.repeat(D + 1, 1)
+                        q[1:] += 0.05 * torch.eye(D, dtype=q.dtype, device=q.device)
+                        j = self.body.joints(q)
+                    self._joint_dofs = ((j[1:] - j[:1]).norm(dim=-1) > 1e-6).t().cpu()  # (J, D)
+                sel = set(key[0])
+                have = torch.zeros(self.body.D, dtype=torch.bool)
+                for f in self.body.factors:
+                    if f.parts and set(f.parts) <= sel:
+                        have[list(f.dofs)] = True
+                w = (~(self._joint_dofs & ~have)).all(1).to(dtype=self.body.dtype, device=self.body.device)
+            self._joint_weights[key] = w
+        return w
+
+    def _mirror(self) -> list[int]:
+        """Joint indices with left and right exchanged (``LKnee`` <-> ``RKnee``, ...)."""
+        names = list(self.body.joint_names)
+        swap = {"L": "R", "R": "L"}
+        return [names.index(swap[n[0]] + n[1:]) if n[:1] in swap and (swap[n[0]] + n[1:]) in names else i for i, n in enumerate(names)]
+
+    def keypoints(self, q: torch.Tensor, maps: FrameMaps, parts=None, *, joints: torch.Tensor | None = None) -> torch.Tensor | None:
+        """K ``(P, V)`` of poses ``(P, D)`` against ``maps.keypoints`` (None when the frame has none); dropped cameras 0.
+
+        ``joints (P, J, 3)`` (differentiable, e.g. of another shape) replaces the poses' own.
+        """
+        if maps.keypoints is None:
+            return None
+        t = time.perf_counter() if self.profile else 0.0
+        X = self.body.joints(q) if joints is None else joints
+        uv, depth = maps.cameras.project(X)  # (P, J, V, 2), (P, J, V)
+        size = maps.keypoint_size if maps.keypoint_size is not None else torch.ones(len(maps.cameras), dtype=uv.dtype, device=uv.device)
+        uv, vis, kp, size, jw = uv.transpose(1, 2), (depth > 1e-3).transpose(1, 2), maps.keypoints.to(uv.dtype), size.to(uv.dtype), self.joint_weight(parts)
+        k = self.K(uv, vis, kp, size, jw)
+        if self.settings.keypoint_mirror:  # a detector's left and right swap: the better of both readings, per particle and camera
+            k = torch.maximum(k, self.K(uv, vis, kp[:, self._mirror()], size, jw))
+        if maps.camera_weight is not None:
+            k = k * maps.camera_weight.to(k.dtype)
+        if self.profile:
+            self._tick("keypoints", t)
+        return k
+
     # ------------------------------------------------------------ overlap (fit, search)
     def overlap(self, q: torch.Tensor, maps: FrameMaps, parts=None, *, union: bool | None = None, occluders: bool | None = None, chamfer: bool = False) -> Overlap:
         """The kernel's sums ``(P, V)`` for poses ``(P, D)`` (eager; P's always, C's with ``chamfer``).
@@ -326,10 +410,12 @@ class Likelihood(nn.Module):
         displacement: torch.Tensor | None = None,
         use_orientation: bool = True,
     ) -> dict[str, torch.Tensor]:
-        """Raw scores of poses ``(P, D)``: name -> ``(P, V)`` for P and C, ``(P,)`` for O.
+        """Raw scores of poses ``(P, D)``: name -> ``(P, V)`` for P, C and K, ``(P,)`` for O.
 
-        ``parts`` restricts P and C to a partial body (indices of parts); O
-        is computed when selected and ``use_orientation`` (the torso factor).
+        ``parts`` restricts P and C to a partial body (indices of parts), and K
+        to the joints that body places; O is computed when selected and
+        ``use_orientation`` (the torso factor); K when selected and the frame
+        has keypoints.
         """
         out: dict[str, torch.Tensor] = {}
         pixel, chamfer = "P" in self.selected, "C" in self.selected
@@ -349,6 +435,10 @@ class Likelihood(nn.Module):
                 for k in ("P", "C"):
                     if k in out:
                         out[k] = out[k] * cw  # a dropped camera scores every particle 0: flat
+        if "K" in self.selected:
+            k = self.keypoints(q, maps, parts)
+            if k is not None:
+                out["K"] = k
         if "O" in self.selected and use_orientation:
             out["O"] = self.O(q[:, self.body.heading_dof], displacement)
         return out
@@ -380,7 +470,7 @@ class Likelihood(nn.Module):
     ) -> torch.Tensor:
         """The fused negative log score ``(P,)`` of each pose on its own, differentiable in the pose and the body's shape.
 
-        ``-(sum over cameras of P / T_P + C / T_C) - O / T_O`` of the selected
+        ``-(sum over cameras of P / T_P + C / T_C + K / T_K) - O / T_O`` of the selected
         scores: the log weight of :meth:`forward` before the softmax's
         normalisation over the particles, which a single pose does not have.
         The lookups are bilinear; ``shape (K,)`` replaces the body's
@@ -405,6 +495,9 @@ class Likelihood(nn.Module):
                 total = total + (p * cw[:, None]).sum(0) / T["P"]
             if chamfer:
                 total = total + (self.C(o.distance_sum, o.count) * cw[:, None]).sum(0) / T["C"]
+        if "K" in self.selected and maps.keypoints is not None:
+            joints = self.body(q, shape=shape).joints if shape is not None else None
+            total = total + self.keypoints(q, maps, joints=joints).sum(1) / T["K"]
         if "O" in self.selected and use_orientation:
             total = total + self.O(q[:, self.body.heading_dof], displacement) / T["O"]
         return -total

@@ -12,9 +12,9 @@ import torch
 from torch import nn
 
 from .._checks import check_choice
-from .functional import PIXEL_FORMS, chamfer_score, orientation_score, pixel_score
+from .functional import PIXEL_FORMS, chamfer_score, keypoint_score, orientation_score, pixel_score
 
-__all__ = ["PixelScore", "ChamferScore", "OrientationScore"]
+__all__ = ["PixelScore", "ChamferScore", "OrientationScore", "KeypointScore"]
 
 
 class _Tempered(nn.Module):
@@ -55,3 +55,23 @@ class OrientationScore(_Tempered):
 
     def forward(self, heading: torch.Tensor, displacement: torch.Tensor | None) -> torch.Tensor:
         return orientation_score(heading, displacement)
+
+
+class KeypointScore(_Tempered):
+    """K, projected joints against detected 2D keypoints; see :func:`~mocap_torch.scores.functional.keypoint_score`.
+
+    ``sigma`` is the keypoint error scale as a fraction of the detected person's
+    height in the image (the ``scale`` of the function is ``sigma`` times that height).
+    """
+
+    def __init__(self, temperature: float, sigma: float = 0.05):
+        super().__init__(temperature)
+        if not (sigma > 0 and math.isfinite(sigma)):
+            raise ValueError(f"sigma must be a positive finite number, got {sigma}")
+        self.sigma = float(sigma)
+
+    def forward(self, uv: torch.Tensor, visible, keypoints: torch.Tensor, size: torch.Tensor, joint_weight=None) -> torch.Tensor:
+        return keypoint_score(uv, visible, keypoints, self.sigma * size, joint_weight)
+
+    def extra_repr(self) -> str:
+        return f"temperature={self.temperature}, sigma={self.sigma}"
