@@ -152,6 +152,11 @@ class Tracker:
         self._person_views = int(found.sum())
         return lm, pmask, found
 
+    def _person_silhouettes(self, masks) -> bool:
+        """The silhouettes are the person model's alone (``person``, or ``auto`` with neither masks nor a plate)."""
+        src = self.observer.settings.silhouette
+        return src == "person" or (src == "auto" and masks is None and self.observer.background is None)
+
     def observe(self, images: torch.Tensor, masks: torch.Tensor | None = None, index: int | None = None, present: torch.Tensor | None = None):
         """The frame's :class:`~mocap_torch.observe.Observations` (with the person model's masks of frame ``index``), and its person results."""
         person = self._person(index, present)
@@ -170,6 +175,10 @@ class Tracker:
             self._scaled = (cams, occ)
         cams, occ = self._scaled
         weight = None
+        if person is not None and self._person_silhouettes(masks):
+            # a camera where the model found nobody (or not the subject) has no silhouette: absent, not empty
+            found = person[2].to("cpu")
+            present = found if present is None else (present.to(torch.bool) & found)
         if present is not None and not bool(present.all()):
             weight = present.to(device=obs.silhouette.device, dtype=obs.silhouette.dtype)  # absent cameras: flat scores
         kp = size = None
