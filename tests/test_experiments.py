@@ -108,7 +108,7 @@ def test_every_experiment_composes_and_every_job_validates(name):
             assert lo < getattr(Temperatures(), k) < hi
         return
     jobs = _sweep_jobs(params)
-    expected = {"paper_ablation": 18, "occlusion_recovery": 6, "temperature_sweep": 27}[name]
+    expected = {"paper_ablation": 18, "occlusion_recovery": 6, "temperature_sweep": 27, "keypoint_ablation": 8}[name]
     assert len(jobs) == expected
     for job in jobs:  # compose and validate each job exactly as the sweep will run it
         validate(_compose([f"experiment={name}", *job]))
