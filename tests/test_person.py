@@ -118,6 +118,15 @@ def test_k_with_every_score_and_the_objective(frame):
     assert "K" not in lik.scores(qs, bare)
 
 
+def test_compiled_k_matches_eager(frame):
+    model, maps, q = frame
+    qs = _moved(model, q)
+    eager = Likelihood(model, scores="K").scores(qs, maps)["K"]
+    compiled = Likelihood(model, scores="K", compile=True)
+    torch.testing.assert_close(compiled.scores(qs, maps)["K"], eager)
+    torch.testing.assert_close(compiled.scores(qs[:3], maps)["K"], eager[:3])  # another particle count, the same graph
+
+
 def test_k_counts_only_the_joints_of_the_partial_body(frame):
     model, maps, q = frame
     lik = Likelihood(model, scores="K")

@@ -213,7 +213,7 @@ class Likelihood(nn.Module):
         self._part_weights: dict = {}
         # separate compiled stages: fused as one graph, inductor recomputes the
         # kinematics inside the per-point loops, which is slower than apart
-        self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl}
+        self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl, "keypoints": self._keypoints_impl}
         self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
 
     @property
@@ -353,19 +353,33 @@ class Likelihood(nn.Module):
         """
         if maps.keypoints is None:
             return None
-        t = time.perf_counter() if self.profile else 0.0
-        X = self.body.joints(q) if joints is None else joints
-        uv, depth = maps.cameras.project(X)  # (P, J, V, 2), (P, J, V)
-        size = maps.keypoint_size if maps.keypoint_size is not None else torch.ones(len(maps.cameras), dtype=uv.dtype, device=uv.device)
-        uv, vis, kp, size, jw = uv.transpose(1, 2), (depth > 1e-3).transpose(1, 2), maps.keypoints.to(uv.dtype), size.to(uv.dtype), self.joint_weight(parts)
-        k = self.K(uv, vis, kp, size, jw)
-        if self.settings.keypoint_mirror:  # a detector's left and right swap: the better of both readings, per particle and camera
-            k = torch.maximum(k, self.K(uv, vis, kp[:, self._mirror()], size, jw))
+        size = maps.keypoint_size if maps.keypoint_size is not None else torch.ones(len(maps.cameras), dtype=q.dtype, device=q.device)
+        kp, size, jw = maps.keypoints.to(q.dtype), size.to(q.dtype), self.joint_weight(parts)
+        mirror = self._mirror_index() if self.settings.keypoint_mirror else None
+        if joints is not None or torch.is_grad_enabled() and q.requires_grad:  # for gradients: eager
+            k = self._keypoints_impl(q, maps.cameras, kp, size, jw, mirror, joints)
+        else:  # FK, projection and K: one more compiled stage (eager without compile)
+            k = self._run("keypoints", q, maps.cameras, kp, size, jw, mirror)
         if maps.camera_weight is not None:
             k = k * maps.camera_weight.to(k.dtype)
-        if self.profile:
-            self._tick("keypoints", t)
         return k
+
+    def _keypoints_impl(self, q, cameras, kp, size, jw, mirror=None, joints=None):
+        """Poses ``(P, D)`` -> K ``(P, V)`` (:meth:`keypoints`), the better of the detection and its mirror with ``mirror``."""
+        X = self.body.joints(q) if joints is None else joints
+        uv, depth = cameras.project(X)  # (P, J, V, 2), (P, J, V)
+        uv, vis = uv.transpose(1, 2), (depth > 1e-3).transpose(1, 2)
+        k = self.K(uv, vis, kp, size, jw)
+        if mirror is not None:  # a detector's left and right swap: the better of both readings, per particle and camera
+            k = torch.maximum(k, self.K(uv, vis, kp.index_select(1, mirror), size, jw))
+        return k
+
+    def _mirror_index(self) -> torch.Tensor:
+        key = ("mirror", self.body.device)
+        idx = self._joint_weights.get(key)
+        if idx is None:
+            idx = self._joint_weights[key] = torch.tensor(self._mirror(), dtype=torch.long, device=self.body.device)
+        return idx
 
     # ------------------------------------------------------------ overlap (fit, search)
     def overlap(self, q: torch.Tensor, maps: FrameMaps, parts=None, *, union: bool | None = None, occluders: bool | None = None, chamfer: bool = False) -> Overlap:
