@@ -118,6 +118,8 @@ def resume_command(next_start: int, remaining: int | None, out: Path) -> str:
 _LATER_KEYS = {
     ("observe", "max_side"): 640, ("capture", "reduce"): True, ("likelihood", "p_form"): "paper",
     ("filter", "refine"): "none", ("filter", "limb_search"): 0, ("body", "shape"): "none",
+    ("observe", "silhouette"): "auto", ("observe", "person_band"): 0,  # auto: the masks, else the plates, as before the person model
+    ("likelihood", "keypoint_sigma"): 0.05, ("likelihood", "keypoint_mirror"): True, ("temperatures", "K"): 0.5,  # K off: they mean nothing
 }  # fmt: skip
 # the keys that mean nothing while such a key is at that value: left out with it
 _DEPENDENT = {

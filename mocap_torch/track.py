@@ -40,13 +40,14 @@ from .bookkeeping import (
     STEADY_AFTER, SignalGuard, config_hash, discard_hydra_only, git_commit, is_complete, provenance, resume_command, steady_fps,
 )  # fmt: skip
 from .body import read_shape, write_shape
-from .calibcheck import check_capture
+from .calibcheck import check_capture, frame_indices
 from .capture import Trc, load_capture
 from .capture.prefetch import can_spawn, process_frames
 from .config import ConfigError, TrackSettings, register, smoothing, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
 from .observe import estimate_capture_background, processing_size
+from .observe.person import PersonModelMissing, person_detections, person_model_available
 from .outputs import RunWriter, write_background, write_json
 from .paths import config_dir
 from .scores import allow_recompiles
@@ -165,14 +166,60 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
     return dataclasses.replace(s, observe=observe), k
 
 
+def _uses_person(s: TrackSettings, capture) -> bool:
+    """Whether the run needs the person model: ``observe.silhouette=person``, K, or ``auto`` on a capture without masks where it is installed.
+
+    Fails (:class:`~mocap_torch.config.ConfigError`) when it is asked for and not
+    installed, and when ``observe.silhouette=masks`` but the capture has none.
+    """
+    source = s.observe.silhouette
+    if source == "masks" and not capture.has_masks:
+        raise ConfigError(f"observe.silhouette=masks but {capture.root} has no masks/ (use auto, background or person)")
+    wanted = [w for w, on in (("observe.silhouette=person", source == "person"), ("scores with K", "K" in s.likelihood.selected)) if on]
+    if wanted:
+        if not person_model_available():
+            raise ConfigError(f"{' and '.join(wanted)} need the person model, which is not installed: pip install -e \".[person]\" (mediapipe==0.10.14)")
+        return True
+    return source == "auto" and not capture.has_masks and person_model_available()
+
+
+def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progress: bool, reduce: int = 1):
+    """The person model over the frames tracked, cached in the run folder (and the shared cache): (detections, seconds) or (None, 0)."""
+    if not _uses_person(s, capture):
+        return None, 0.0
+    t0 = time.perf_counter()
+    if len(set(capture.image_sizes)) > 1:
+        raise ConfigError("the person model (observe.silhouette=person, K, or auto without masks) takes cameras of one image size; this rig mixes "
+                          + ", ".join(sorted({f'{w}x{h}' for w, h in capture.image_sizes})) + ": use observe.silhouette=background and scores without K")
+    size, _ = s.observe.resolution(capture.image_size[0] // reduce, capture.image_size[1] // reduce)
+    try:
+        d = person_detections(capture, size, start, stop, run_dir=out, progress=progress)
+    except PersonModelMissing as e:
+        raise ConfigError(str(e)) from None
+    return d, time.perf_counter() - t0
+
+
+class _IndexedObserver:
+    """The tracker's observation stage for the calibration check, which reads frames ``indices`` in order (the person model's masks need the index)."""
+
+    def __init__(self, tracker: Tracker, indices) -> None:
+        self.tracker, self.indices = tracker, iter(indices)
+
+    def __call__(self, images, masks=None, sizes=None):  # sizes: the tracker's own (a person model takes one size)
+        return self.tracker.observe(images, masks, next(self.indices, None))[0]
+
+
 def _background(s: TrackSettings, capture, device, out: Path, reduce: int = 1):
     """The plate: ``background/`` if the capture has one, else estimated from the frames and saved to the run folder.
 
-    ``s`` observes the frames read with ``reduce`` (:func:`plan`).
+    ``s`` observes the frames read with ``reduce`` (:func:`plan`). None where the
+    silhouettes do not need one: the capture's masks (``auto``, ``masks``) or the
+    person model's (``person``).
     """
     kw = {"reduce": reduce} if reduce != 1 else {}
     bg = capture.background(device=device, **kw)
-    if bg is not None or capture.has_masks:
+    source = s.observe.silhouette
+    if bg is not None or source == "person" or (capture.has_masks and source in ("auto", "masks")):
         return bg
     W, H = capture.image_size[0] // reduce, capture.image_size[1] // reduce
     size, scale = s.observe.resolution(W, H)
@@ -218,13 +265,15 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         raise CaptureError(path, f"capture.start={start} but the capture has {capture.n_frames} frames")
     stop = capture.n_frames if cfg.capture.frames is None else min(capture.n_frames, start + int(cfg.capture.frames))
     truth = capture.ground_truth
+    _uses_person(s, capture)  # a wrong choice fails before anything is written
     out.mkdir(parents=True, exist_ok=True)
+    o = cfg.output
+    person, person_s = _person(s, capture, start, stop, out, o.progress, reduce)
     tracker = Tracker.build(
         s, capture.cameras(device=device, reduce=reduce), capture.fps, height=capture.scene.subject_height,
-        background=_background(s, capture, device, out, reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
+        background=_background(s, capture, device, out, reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed), person=person,
     )  # fmt: skip
     cams = tracker.cameras
-    o = cfg.output
     # overlay.mp4's views at the processing size, at most half the recorded one (320x240 for 640x480 cameras, as before)
     video_scale = min(0.5 * reduce, float(s.observe.scale))
     writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth, video_scale, float(getattr(o, "checkpoint_s", 0.0)))
@@ -232,8 +281,9 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     calib_check = None
     if cfg.check.calibration:
         ck = cfg.check
+        observer = tracker.observer if person is None else _IndexedObserver(tracker, frame_indices(capture.n_frames, capture.fps, start, int(ck.calibration_frames), 1.0))
         calib_check = check_capture(
-            capture, tracker.observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold),
+            capture, observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold),
             device=device, logger=log, reduce=reduce,
         ).to_dict()  # fmt: skip
     t_shape = time.perf_counter()
@@ -358,6 +408,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             "decoded_at": 1.0 / reduce,
             "sizes": {n: [round(w * s.observe.scale / reduce), round(h * s.observe.scale / reduce)] for n, (w, h) in zip(names, capture.image_sizes)},
         },
+        "person_model": _person_summary(person, person_s, frames),
     }
     write_json(out / "run.json", info)
     late = guard.release()
@@ -391,6 +442,21 @@ def _smoothing_text(s: dict, metrics: dict | None) -> str:
         cells = [raw["joints_cm"].get(j, {}).get("mean") for j in ("Pelvis", "LKnee", "LAnkle")]
         text += "; before smoothing (trajectory_raw.trc) 3D cm mean Pelvis/LKnee/LAnkle " + " / ".join("-" if c is None else f"{c:.1f}" for c in cells)
     return text
+
+
+def _person_summary(person, seconds: float, frames) -> dict | None:
+    """run.json's ``person_model``: the detector, how often it found the subject (and agreed with the estimate), its cost."""
+    if person is None:
+        return None
+    views = [f.person_views for f in frames if f.person_views >= 0]
+    V = person.keypoints.shape[1]
+    return {
+        "detector": person.detector,
+        "cache_key": person.key,
+        "found_rate": person.detection_rate(),
+        "used_rate": float(sum(views) / (V * len(views))) if views else None,
+        "seconds": seconds,
+    }
 
 
 def _skipped_text(skipped: dict, frames: int) -> str:
