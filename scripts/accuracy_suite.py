@@ -525,6 +525,71 @@ def run_summary(metrics: dict, mpjpe: Optional[float] = None) -> dict:
     return out
 
 
+# body_shape.json's segments against the ground truth's (true_segments: the trunk is its pelvis_to_neck)
+SHAPE_SEGMENTS = {"thigh": "thigh", "shin": "shin", "trunk": "pelvis_to_neck", "upper_arm": "upper_arm", "forearm": "forearm"}
+
+
+def shape_summary(path: Path, truth: dict) -> Optional[dict]:
+    """A run's fitted segment lengths (``body.shape=auto``'s body_shape.json) against the true ones, and the
+    table's (the lengths before the fit, scaled by height): ``{segment: {fitted, table, true}}``, ``seconds``."""
+    if not path.is_file():
+        return None
+    d = json.loads(path.read_text())
+    out: dict = {"seconds": d.get("seconds"), "segments": {}}
+    for seg, true_name in SHAPE_SEGMENTS.items():
+        fitted = (d.get("lengths_m") or {}).get(seg)
+        factor = (d.get("shape") or {}).get(seg)
+        if fitted is None or true_name not in truth:
+            continue
+        out["segments"][seg] = {"fitted": fitted, "table": fitted / factor if factor else None, "true": truth[true_name]}
+    return out
+
+
+def shape_overall(rows: dict[str, dict]) -> dict:
+    """Per segment over the scenes: mean absolute error (cm) of the fitted and of the table's lengths, and mean signed error."""
+    acc: dict = {}
+    for r in rows.values():
+        for seg, v in ((r.get("body_shape") or {}).get("segments") or {}).items():
+            a = acc.setdefault(seg, {"fitted": [], "table": []})
+            a["fitted"].append(v["fitted"] - v["true"])
+            if v.get("table") is not None:
+                a["table"].append(v["table"] - v["true"])
+    return {
+        seg: {
+            "fitted_abs_cm": 100 * float(np.mean(np.abs(a["fitted"]))), "fitted_bias_cm": 100 * float(np.mean(a["fitted"])),
+            "table_abs_cm": 100 * float(np.mean(np.abs(a["table"]))) if a["table"] else None, "scenes": len(a["fitted"]),
+        }  # fmt: skip
+        for seg, a in acc.items()
+    }
+
+
+def _shape_lines(b: dict, markdown: bool) -> list[str]:
+    """The body-shape table of one body's runs: per scene fitted / table / true length (cm) of each segment, and its cost."""
+    runs = {**b["held_out"], **({b["default_name"]: b["default"]} if b.get("default") else {})}
+    runs = {n: r for n, r in runs.items() if r.get("body_shape")}
+    if not runs:
+        return []
+    segs = [k for k in SHAPE_SEGMENTS if any(k in r["body_shape"]["segments"] for r in runs.values())]
+    rows = []
+    for n, r in runs.items():
+        sh = r["body_shape"]
+        cells = [n]
+        for k in segs:
+            v = sh["segments"].get(k)
+            cells.append("-" if v is None else f"{100 * v['fitted']:.1f} / {_f(None if v['table'] is None else 100 * v['table'])} / {100 * v['true']:.1f}")
+        cells.append(_f(sh.get("seconds")))
+        rows.append(cells)
+    ov = shape_overall({n: r for n, r in runs.items() if n in b["held_out"]})
+    if ov:
+        rows.append(
+            ["held-out mean abs error (bias)"]
+            + [f"{ov[k]['fitted_abs_cm']:.1f} ({ov[k]['fitted_bias_cm']:+.1f}) / {_f(ov[k]['table_abs_cm'])}" if k in ov else "-" for k in segs]
+            + [""]
+        )  # fmt: skip
+    head = ["scene", *(f"{k} fitted / table / true cm" for k in segs), "fit s"]
+    return ["", "body shape (body.shape=auto): each segment's fitted length, the table's (scaled by height) and the truth", _table([head, *rows], markdown, header=True)]
+
+
 def worst_recovery(recoveries: Iterable[list]) -> Any:
     """The worst of several scenes' recovery lists: None ("never") if any never recovered, the max otherwise,
     "-" when no scene had an occlusion."""
@@ -618,14 +683,16 @@ def _row_cells(name: str, r: dict, body: str) -> list[str]:
     ]
 
 
-def _table(rows: list[list[str]], markdown: bool) -> str:
+def _table(rows: list[list[str]], markdown: bool, header: bool = False) -> str:
+    """``rows`` under :data:`COLS` (or under the first row, with ``header``) as Markdown or aligned text."""
+    cols, rows = (rows[0], rows[1:]) if header else (COLS, rows)
     if markdown:
-        lines = ["| " + " | ".join(COLS) + " |", "| " + " | ".join("---" for _ in COLS) + " |"]
+        lines = ["| " + " | ".join(cols) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         return "\n".join(lines)
-    w = [max(len(COLS[i]), *(len(r[i]) for r in rows)) for i in range(len(COLS))]
+    w = [max(len(cols[i]), *(len(r[i]) for r in rows)) for i in range(len(cols))]
     fmt = lambda r: "  ".join(c.ljust(w[i]) for i, c in enumerate(r))  # noqa: E731
-    return "\n".join([fmt(COLS), fmt(["-" * x for x in w]), *map(fmt, rows)])
+    return "\n".join([fmt(cols), fmt(["-" * x for x in w]), *map(fmt, rows)])
 
 
 def report_text(result: dict, markdown: bool = False) -> str:
@@ -682,6 +749,7 @@ def report_text(result: dict, markdown: bool = False) -> str:
             out.append("not judged (paper8 cannot follow): " + ", ".join(b["excluded"]))
         if b.get("missing"):
             out.append("no result: " + ", ".join(b["missing"]))
+        out += _shape_lines(b, markdown)
     t = result.get("timings") or {}
     if t:
         out.append("")
@@ -734,7 +802,7 @@ def build_result(label: str, frames: int, overrides: list[str], scenes: list[dic
                 missing.append(s["name"])
                 continue
             held[s["name"]] = r
-        b = {"held_out": held, "overall": overall(held) if held else None, "default": default, "default_name": default_name, "excluded": excluded, "missing": missing}
+        b = {"held_out": held, "overall": overall(held) if held else None, "shape_overall": shape_overall(held) or None, "default": default, "default_name": default_name, "excluded": excluded, "missing": missing}
         if held:
             b["overall_pass"] = passes(b["overall"], body)
             b["all_scenes_pass"] = all(passes(r, body)["pass"] for r in held.values())
@@ -903,8 +971,20 @@ def main(argv: Optional[list[str]] = None) -> int:
         m = run_dir / "metrics.json"
         if m.is_file():
             runs[body][d["name"]] = run_summary(json.loads(m.read_text()), mpjpe_mm(run_dir / "errors.csv"))
+            shape = shape_summary(run_dir / "body_shape.json", d.get("true_segments_m") or {})
+            if shape:
+                runs[body][d["name"]]["body_shape"] = shape
     timings = {"generation_s": round(t_gen, 1), "tracking_s": round(t_track, 1), "generation_per_scene_s": gen_s, "tracking_per_run_s": track_s}
+    previous = out / "suite.json"
+    if args.report_only and previous.is_file():  # the runs' own overrides, commit and timings, not this report's
+        prev = json.loads(previous.read_text())
+        if not args.overrides and prev.get("overrides"):
+            args.overrides = list(prev["overrides"])
+        timings = prev.get("timings") or timings
     result = build_result(label, args.frames, args.overrides, scenes, runs, bodies, timings)
+    if args.report_only and previous.is_file():
+        result["git_commit"] = prev.get("git_commit", result["git_commit"])
+        result["created"] = prev.get("created", result["created"])
     text = report_text(result)
     print("\n" + text)
     out.mkdir(parents=True, exist_ok=True)

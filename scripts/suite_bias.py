@@ -1,0 +1,97 @@
+#!/usr/bin/env python
+"""Where the accuracy suite's errors come from: the Pelvis height bias and the legs, per run (issue #13).
+
+    python scripts/suite_bias.py outputs/suite/after [outputs/suite/baseline ...]
+
+For every run folder of each suite label (``<label>/<scene>-<body>/``, the scene's
+capture from the label's ``suite.json``), over the frames tracked:
+
+- ``dz``: the mean signed error of the Pelvis height (cm; negative: the model sits too low);
+- ``knee``: the correlation of the model's knee bend (the hip-knee-ankle angle, both
+  legs) with the truth's; near 0 when the legs are tracked straight while the subject's bend;
+- ``swap``: the share of frames where the left and right ankles are nearer the truth
+  exchanged (left/right confusion);
+- ``lost``: the share of frames with an ankle more than 30 cm off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from mocap_torch.capture import read_trc  # noqa: E402
+
+
+def _bend(xyz: np.ndarray, names: list[str], side: str) -> np.ndarray:
+    """The knee's bend (rad, 0 straight) of frames ``xyz (F, J, 3)``."""
+    h, k, a = (xyz[:, names.index(side + j)] for j in ("Hip", "Knee", "Ankle"))
+    u, v = h - k, a - k
+    c = (u * v).sum(-1) / (np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1) + 1e-12)
+    return np.pi - np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def run_bias(run: Path, truth_path: Path) -> dict | None:
+    """The bias figures of one run folder against its capture's ground truth."""
+    if not (run / "trajectory.trc").is_file():
+        return None
+    est, gt = read_trc(run / "trajectory.trc"), read_trc(truth_path)
+    idx = np.asarray(est.frame_numbers) - 1
+    names = list(est.names)
+    g = gt.xyz[idx][:, [list(gt.names).index(n) for n in names]]
+    e = est.xyz
+    ok = np.isfinite(e).all((1, 2)) & np.isfinite(g).all((1, 2))
+    e, g = e[ok], g[ok]
+    p = names.index("Pelvis")
+    out = {"frames": int(ok.sum()), "dz_cm": 100 * float(np.mean(e[:, p, 2] - g[:, p, 2]))}
+    bends = [(_bend(e, names, s), _bend(g, names, s)) for s in ("L", "R")]
+    be, bg = np.concatenate([b[0] for b in bends]), np.concatenate([b[1] for b in bends])
+    out["knee_corr"] = float(np.corrcoef(be, bg)[0, 1]) if be.std() > 1e-9 and bg.std() > 1e-9 else None
+    la, ra = names.index("LAnkle"), names.index("RAnkle")
+    same = np.linalg.norm(e[:, la] - g[:, la], axis=-1) + np.linalg.norm(e[:, ra] - g[:, ra], axis=-1)
+    swapped = np.linalg.norm(e[:, la] - g[:, ra], axis=-1) + np.linalg.norm(e[:, ra] - g[:, la], axis=-1)
+    out["swap"] = float(np.mean(swapped < same))
+    worst = np.maximum(np.linalg.norm(e[:, la] - g[:, la], axis=-1), np.linalg.norm(e[:, ra] - g[:, ra], axis=-1))
+    out["lost"] = float(np.mean(worst > 0.30))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("suites", nargs="+", help="suite label folders (outputs/suite/<label>)")
+    args = ap.parse_args(argv)
+    for suite in map(Path, args.suites):
+        meta = json.loads((suite / "suite.json").read_text())
+        paths = {s["name"]: Path(s["path"]) for s in meta["scenes"] if s.get("path")}
+        print(f"== {suite.name}  ({' '.join(meta.get('overrides') or []) or 'defaults'})")
+        print(f"{'run':28} {'dz cm':>7} {'knee r':>7} {'swap':>6} {'lost':>6}")
+        rows = {}
+        for run in sorted(p for p in suite.iterdir() if p.is_dir() and (p / "run.json").is_file()):
+            scene = next((n for n in paths if run.name.startswith(n + "-")), None)
+            if scene is None:
+                continue
+            r = run_bias(run, paths[scene] / "ground_truth.trc")
+            if r is None:
+                continue
+            rows[run.name] = r
+            kc = "-" if r["knee_corr"] is None else f"{r['knee_corr']:.2f}"
+            print(f"{run.name:28} {r['dz_cm']:7.1f} {kc:>7} {r['swap']:6.2f} {r['lost']:6.2f}")
+        for body in ("paper8", "full"):
+            sel = [r for n, r in rows.items() if n.endswith("-" + body) and not n.startswith("D0")]
+            if sel:
+                kc = [r["knee_corr"] for r in sel if r["knee_corr"] is not None]
+                print(
+                    f"{'mean held-out ' + body:28} {np.mean([r['dz_cm'] for r in sel]):7.1f} {np.mean(kc):7.2f} "
+                    f"{np.mean([r['swap'] for r in sel]):6.2f} {np.mean([r['lost'] for r in sel]):6.2f}"
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
