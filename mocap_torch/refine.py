@@ -143,8 +143,10 @@ def refine_poses(
             q = q0 + u * unit
             try:
                 loss = loss_fn(likelihood, q, maps, sil, *args)
-            except Exception as e:  # a compile error surfaces at the first call: go on eager
-                warnings.warn(f"torch.compile of the refinement failed ({type(e).__name__}); it runs eager")
+            except Exception as e:  # a compile error surfaces at the first call: go on eager (an eager error is raised)
+                if loss_fn is _pose_loss:
+                    raise
+                warnings.warn(f"torch.compile of the refinement failed ({type(e).__name__}: {e}); it runs eager")
                 _COMPILED["pose"] = loss_fn = _pose_loss
                 loss = loss_fn(likelihood, q, maps, sil, *args)
             loss.sum().backward()
@@ -187,7 +189,7 @@ def fit_shape(
     pose_step_size: float = 0.3,
     blur: float = 0.0,
     spread: float = 0.2,
-    groups=(("thigh", "shin"), ("trunk",), ("upper_arm", "forearm")),
+    groups=(("thigh", "shin"),),
     p_form: str = "xor",
     prior: float = 0.2,
     lattice: tuple[int, int, int] = (10, 7, 10),
@@ -195,7 +197,9 @@ def fit_shape(
     """The body's proportions that best explain several frames, fitted together with their poses.
 
     The factors are ``exp(v)``, one ``v`` per group of ``groups`` (the
-    segments of a group share it; the others keep their factor), bounded to
+    segments of a group share it; the others keep their factor: on the
+    accuracy suite a fit of the arms made their lengths worse than the
+    table's, 4.9 and 6.1 cm off against 2.3 and 3.0, the legs better), bounded to
     ``log(1 +- spread)`` around the body's current shape, optimised by Adam (``step_size``) on
     the objective averaged over the frames plus ``prior * sum((v / 0.1) ** 2)``
     (people vary by about 10 % around the table), while each frame's pose
