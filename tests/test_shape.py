@@ -53,7 +53,8 @@ def test_shape_file_round_trip(tmp_path):
 
 
 def test_fit_recovers_leg_and_trunk_lengths():
-    """A subject drawn by our own rasteriser with longer legs and a shorter trunk: the fit finds them from the table.
+    """A subject drawn by our own rasteriser with longer legs and a shorter trunk: the fit finds them from the table
+    (and, by default, the legs alone).
 
     The thigh/shin split, the hip width and the girth are not fitted (see fit_shape): silhouettes
     at 320x240 do not tell them apart; legs and trunk are what put the joints.
@@ -68,8 +69,21 @@ def test_fit_recovers_leg_and_trunk_lengths():
     model = load_body("paper8")
     q0 = q.clone()
     q0[:, 2] = model.standing_height - 0.02  # the filter's estimate of a body it thinks is shorter
-    fit = fit_shape(Likelihood(model, scores="PC"), q0, maps, model.max_step(30.0), prior=0.0)
+    # the trunk is asked for here: the default fits the legs alone (on the suite a fitted trunk was no better than the table)
+    fit = fit_shape(Likelihood(model, scores="PC"), q0, maps, model.max_step(30.0), prior=0.0, groups=(("thigh", "shin"), ("trunk",)))
     assert fit.objective[1] < fit.objective[0]
     for name in truth:  # within 2.5 % (the table is 7 % off)
         assert fit.shape[name] == pytest.approx(truth[name], rel=0.025), fit.shape
     assert fit.lengths["thigh"] == pytest.approx(subject.segment_lengths()["thigh"], rel=0.025)
+
+
+def test_default_fit_leaves_the_trunk():
+    torch.set_num_threads(1)
+    subject = load_body("paper8", shape={"thigh": 1.07, "shin": 1.07})
+    cams = room_cameras(320, 240)
+    q = walk(load_body("paper8"), 40)[::10].clone()
+    q[:, 2] = subject.standing_height - 0.02
+    maps = [maps_for(subject, q[i : i + 1], cams) for i in range(len(q))]
+    model = load_body("paper8")
+    fit = fit_shape(Likelihood(model, scores="PC"), q.clone(), maps, model.max_step(30.0), prior=0.0)
+    assert fit.shape["trunk"] == 1.0 and fit.shape["thigh"] == fit.shape["shin"] == pytest.approx(1.07, rel=0.03), fit.shape
