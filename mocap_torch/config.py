@@ -91,7 +91,7 @@ class CaptureConfig:
 class BodyConfig:
     name: str = "paper8"  # paper8 | full | a .urdf path
     height: Optional[float] = None  # None: scene.toml's subject height, else the reference 1.75 m
-    shape: str = "none"  # auto: fitted to the first seconds (>= 2 cameras seeing the subject) | none: the table scaled by height | a body_shape.json
+    shape: str = "auto"  # auto: fitted to the first seconds (>= 2 cameras seeing the subject) | none: the table scaled by height | a body_shape.json
     shape_seconds: float = 2.0  # auto: the first seconds tracked to fit it
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
 

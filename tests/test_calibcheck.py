@@ -241,7 +241,7 @@ def _cfg(*overrides):
 
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return compose(config_name="track", overrides=list(overrides))
+        return compose(config_name="track", overrides=["body.shape=none", "filter.refine=none", *overrides])  # the shape fit and the refinement have tests of their own (test_shape, test_refine, test_motions)
 
 
 def test_mocap_track_records_the_check_in_run_json(home, tmp_path, caplog):

@@ -28,7 +28,7 @@ def test_sigkill_keeps_a_valid_trajectory(tmp_path):
     out = tmp_path / "run"
     p = subprocess.Popen(
         ["mocap-track", f"capture.path={scene}", f"hydra.run.dir={out}", "output.overlay_every=0", "output.plots=false",
-         "output.checkpoint_s=0.5"],
+         "output.checkpoint_s=0.5", "body.shape=none", "filter.refine=none"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=dict(os.environ, HYDRA_FULL_ERROR="0"),
     )  # fmt: skip
     err = bytearray()

@@ -30,7 +30,7 @@ GROUPS = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name not in (
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 # a tiny scene and a few particles: each job runs in seconds
 TINY = ["capture=synthetic", "capture.preset=home", "capture.scene_frames=12", "diffusion.particles=10",
-        "output.overlay_every=0", "output.plots=false", "output.progress=false", "device.threads=1"]  # fmt: skip
+        "output.overlay_every=0", "output.plots=false", "output.progress=false", "device.threads=1", "body.shape=none", "filter.refine=none"]  # fmt: skip
 
 
 def _compose(overrides=(), hydra=False):

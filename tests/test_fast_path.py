@@ -114,7 +114,7 @@ def test_png_decoding_matches_pillow(scene, tmp_path):
 def _track(scene, out, *overrides):
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="track", overrides=[f"capture.path={scene}", "output.progress=false", "output.overlay_every=0", "output.plots=false", *overrides])
+        cfg = compose(config_name="track", overrides=[f"capture.path={scene}", "output.progress=false", "output.overlay_every=0", "output.plots=false", "body.shape=none", "filter.refine=none", *overrides])
     run(cfg, out)
     return json.loads((out / "metrics.json").read_text())["joints_cm"]
 

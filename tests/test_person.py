@@ -317,7 +317,7 @@ def test_tracking_with_k_and_person_silhouettes_uses_the_cache(small_scene, tmp_
     monkeypatch.setattr(track, "person_detections", detections)
     monkeypatch.setattr(track, "person_model_available", lambda: True)
     over = [f"capture.path={small_scene}", "capture.frames=3", "scores=PCOK", "observe.silhouette=person", "output.progress=false",
-            "output.overlay_every=0", "output.plots=false", "likelihood.compile=false", "check.calibration=false", "resume=false"]  # fmt: skip
+            "output.overlay_every=0", "output.plots=false", "likelihood.compile=false", "check.calibration=false", "resume=false", "body.shape=none", "filter.refine=none"]  # fmt: skip
     s1 = track.run(_cfg(*over), tmp_path)
     assert s1["frames"] == 3 and (tmp_path / "person.npz").is_file()
     import json

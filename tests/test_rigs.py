@@ -199,7 +199,7 @@ def test_far_off_video_through_mocap_track_is_one_line_exit_2(tmp_path):
     _two_videos(root, (144, 80))
     out = tmp_path / "run"
     r = subprocess.run(
-        ["mocap-track", f"capture.path={root}", f"hydra.run.dir={out}", "output.progress=false"],
+        ["mocap-track", f"capture.path={root}", f"hydra.run.dir={out}", "output.progress=false", "body.shape=none", "filter.refine=none"],
         capture_output=True, text=True, timeout=300, env=dict(os.environ, HYDRA_FULL_ERROR="0"),
     )  # fmt: skip
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -277,7 +277,7 @@ def test_mixed_rig_tracks(tmp_path):
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = compose(config_name="track", overrides=[f"capture.path={root}", "capture.frames=30", "output.progress=false",
-                                                      "output.video=true", "output.overlay_every=0"])  # fmt: skip
+                                                      "output.video=true", "output.overlay_every=0", "body.shape=none", "filter.refine=none"])  # fmt: skip
     out = tmp_path / "run"
     summary = run(cfg, out)
     assert summary["frames"] == 30

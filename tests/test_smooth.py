@@ -191,7 +191,7 @@ def test_track_smoothed_keeps_unseen_frames_marked(half_blind, tmp_path):
         cfg = compose(
             config_name="track",
             overrides=[f"capture.path={half_blind}", "output.progress=false", "output.overlay_every=0", "output.plots=false", "output.smooth=butterworth",
-                       "output.smooth_order=2", f"capture.frames={FRAMES}", "check.calibration=false"],
+                       "output.smooth_order=2", f"capture.frames={FRAMES}", "check.calibration=false", "body.shape=none", "filter.refine=none"],
         )  # fmt: skip
     out = tmp_path / "run"
     run(cfg, out)

@@ -54,6 +54,10 @@ def test_outputs(tracked):
     assert m["frames"] == FRAMES and m["fps"] > 0
     info = json.loads((out / "run.json").read_text())
     assert info["seed"] == 0 and info["version"] and info["complete"]
+    # body.shape=auto (the default): the legs fitted to the first seconds, written beside the trajectory
+    shape = json.loads((out / "body_shape.json").read_text())
+    assert info["body_shape"]["fitted"] and shape["model"] == "paper8" and len(shape["frames"]) >= 3
+    assert 0.8 <= shape["shape"]["thigh"] == shape["shape"]["shin"] <= 1.2 and info["stage_s"]["body_shape"] > 0
     states = (out / "states.csv").read_text().splitlines()
     assert len(states) == FRAMES + 1 and states[0].endswith("flag,spread_cm,spread_max_cm,spread_max_joint,trajectory")
     assert all(r.endswith(",raw") for r in states[1:])  # output.smooth=none: trajectory.trc as tracked
@@ -155,7 +159,7 @@ def test_camera_dropping_out_is_skipped(scene, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(FactoredFilter, "step", step)
     cap = _dropout_scene(scene, tmp_path / "cap")
     out = tmp_path / "run"
-    summary = run(_cfg(f"capture.path={cap}", "output.progress=false", "output.overlay_every=0", "output.plots=false"), out)
+    summary = run(_cfg(f"capture.path={cap}", "output.progress=false", "output.overlay_every=0", "output.plots=false", "body.shape=none", "filter.refine=none"), out)
     expected = {"cam2": {"frames": 10, "missing": 10}, "cam3": {"frames": 1, "blank": 1}}
     assert summary["skipped_cameras"] == expected
     assert json.loads((out / "run.json").read_text())["skipped_cameras"] == expected
@@ -180,7 +184,7 @@ def _interrupt(scene, out, sig, after=3):
     import time
 
     p = subprocess.Popen(
-        ["mocap-track", f"capture.path={scene}", f"hydra.run.dir={out}", "output.overlay_every=0", "output.plots=false"],
+        ["mocap-track", f"capture.path={scene}", f"hydra.run.dir={out}", "output.overlay_every=0", "output.plots=false", "body.shape=none", "filter.refine=none"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, HYDRA_FULL_ERROR="0"),
     )  # fmt: skip
     err = bytearray()

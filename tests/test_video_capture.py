@@ -31,7 +31,7 @@ RATIO, FLOOR_CM = 1.20, 1.0  # video within 20 % of the PNG run, plus 1 cm so th
 def _cfg(*overrides):
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return compose(config_name="track", overrides=list(overrides))
+        return compose(config_name="track", overrides=["body.shape=none", "filter.refine=none", *overrides])  # the shape fit and the refinement have tests of their own (test_shape, test_refine, test_motions)
 
 
 def encode_videos(scene: Path, out: Path, crf: int = 14, pix_fmt: str = "yuv420p") -> Path:
@@ -91,9 +91,9 @@ def test_streaming_never_holds_the_video(video_scene, monkeypatch, tmp_path):
     reads: list[tuple[str, int]] = []
     real = _VideoSource.read
 
-    def counting(self, i):
+    def counting(self, i, reduce=1):
         reads.append((self.name, i))
-        return real(self, i)
+        return real(self, i, reduce)
 
     monkeypatch.setattr(_VideoSource, "read", counting)
     cap = load_capture(video_scene, validate_images=False)

@@ -15,6 +15,14 @@ defaults:
 capture:
   preset: occlusion
 
+# the paper's tracker: the table's proportions scaled by height, no search for a lost leg, no
+# gradient refinement (what we added is measured apart, by scripts/accuracy_suite.py)
+body:
+  shape: none
+filter:
+  limb_search: 0
+  refine: none
+
 hydra:
   sweep:
     dir: outputs/sweeps/occlusion_recovery

@@ -12,6 +12,14 @@ defaults:
   - override /scores: PCO
   - override /diffusion: adaptive
 
+# the paper's tracker: the table's proportions scaled by height, no search for a lost leg, no
+# gradient refinement (what we added is measured apart, by scripts/accuracy_suite.py)
+body:
+  shape: none
+filter:
+  limb_search: 0
+  refine: none
+
 hydra:
   sweep:
     dir: outputs/sweeps/paper_ablation

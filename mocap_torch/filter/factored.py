@@ -71,14 +71,17 @@ class FilterSettings:
             candidates join the particles: particles whose whole limb (the root
             factor's degrees of freedom and its descendants') is drawn anew over
             the joint limits, so that a lost limb is searched for again on its own;
-            the set is weighted together and resampling keeps the best (0: none).
+            the set is weighted together and resampling keeps the best (0: none;
+            the default 64 lowered the accuracy suite's errors, see the README).
         limb_parts: what weights a limb's root factor: ``"own"`` (the parts placed
             so far, strictly factored) or ``"whole"`` (with the rest of the limb at
             the angles it had, as ``root_parts`` does for the torso); with
             ``limb_search`` the whole limb always.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
-            ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``).
+            ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
+            (``"estimate"``): on the accuracy suite it lowered the errors more than
+            anything else, at about 20 ms a frame (see the README).
     """
 
     estimate: str = "mean"
@@ -92,9 +95,9 @@ class FilterSettings:
     init_grid: float = 0.1
     init_passes: int = 5
     root_parts: str = "whole"
-    limb_search: int = 0
+    limb_search: int = 64
     limb_parts: str = "own"
-    refine: str = "none"
+    refine: str = "estimate"
     refine_steps: int = 5
     refine_step_size: float = 0.3
     refine_k: int = 4
