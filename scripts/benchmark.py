@@ -153,6 +153,7 @@ STAGES = (
     ("likelihood.scores", "rendering + scores: the sample lattice and its lookups, one fused kernel"),
     ("diffusion", "resampling and diffusion"),
     ("init", "initialisation search (re-initialisations)"),
+    ("refine", "gradient refinement of the estimate (filter.refine)"),
 )
 
 
@@ -171,7 +172,7 @@ def bench_tracking(args) -> list[dict]:
             over = [
                 f"scores={scores}", f"diffusion={diffusion}", f"diffusion.particles={particles}",
                 f"capture.frames={args.frames}", "output.overlay_every=0", "output.plots=false", "output.progress=false",
-                f"device.threads={threads}", "likelihood.profile=true", "resume=false",
+                f"device.threads={threads}", "likelihood.profile=true", "resume=false", *args.set,
             ]  # fmt: skip
             with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
                 cfg = compose(config_name="track", overrides=over)
@@ -186,7 +187,8 @@ def bench_tracking(args) -> list[dict]:
             split["likelihood.fusion"] = max(likelihood_rest, 0.0)
             split["other"] = max(total - sum(split.values()), 0.0)
             row = {
-                "scores": scores, "diffusion": diffusion, "particles": particles, "threads": threads,
+                "scores": scores, "diffusion": diffusion, "particles": particles, "threads": threads, "overrides": list(args.set),
+                "body_shape_s": info.get("stage_s", {}).get("body_shape"),
                 "fps": summary["fps"], "fps_steady": summary.get("fps_steady"), "frames": summary["frames"], "ms_per_frame": split,
                 "errors_cm": {j: summary.get("metrics", {}).get("joints_cm", {}).get(j, {}).get("mean") for j in ("Pelvis", "LKnee", "LAnkle")},
             }  # fmt: skip
@@ -196,6 +198,8 @@ def bench_tracking(args) -> list[dict]:
                 f"over the run, {row['fps_steady'] or float('nan'):6.1f} after the first 10 frames",
                 flush=True,
             )
+            if row["body_shape_s"]:
+                print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
             print(f"      {total:7.2f} ms per steady frame:", flush=True)
             for k, label in STAGES + (("likelihood.fusion", "softmax fusion and the rest of the likelihood call"), ("other", "other (estimate, fit, outputs, Python)")):
                 print(f"      {split[k]:7.2f} ms/frame  {label}", flush=True)
@@ -282,6 +286,7 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-frames", type=int, nargs="+", default=[60, 300])
     ap.add_argument("--min-s", type=float, default=1.5, help="seconds per likelihood measurement")
     ap.add_argument("--workdir", default="/tmp/mocap_torch_benchmark")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="mocap-track overrides of the tracking runs (e.g. filter.refine=none)")
     args = ap.parse_args(argv)
     from mocap_torch.scores import allow_recompiles
 
