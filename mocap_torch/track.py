@@ -170,17 +170,23 @@ def _uses_person(s: TrackSettings, capture) -> bool:
     """Whether the run needs the person model: ``observe.silhouette=person``, K, or ``auto`` on a capture without masks where it is installed.
 
     Fails (:class:`~mocap_torch.config.ConfigError`) when it is asked for and not
-    installed, and when ``observe.silhouette=masks`` but the capture has none.
+    installed or the rig mixes image sizes (the model takes one), and when
+    ``observe.silhouette=masks`` but the capture has none. ``auto`` on a mixed rig
+    uses the background difference.
     """
     source = s.observe.silhouette
     if source == "masks" and not capture.has_masks:
         raise ConfigError(f"observe.silhouette=masks but {capture.root} has no masks/ (use auto, background or person)")
     wanted = [w for w, on in (("observe.silhouette=person", source == "person"), ("scores with K", "K" in s.likelihood.selected)) if on]
+    one_size = len(set(capture.image_sizes)) == 1
     if wanted:
         if not person_model_available():
             raise ConfigError(f"{' and '.join(wanted)} need the person model, which is not installed: pip install -e \".[person]\" (mediapipe==0.10.14)")
+        if not one_size:
+            raise ConfigError(f"{' and '.join(wanted)} need the person model, which takes cameras of one image size; this rig mixes "
+                              + ", ".join(sorted({f'{w}x{h}' for w, h in capture.image_sizes})) + ": use observe.silhouette=background and scores without K")
         return True
-    return source == "auto" and not capture.has_masks and person_model_available()
+    return source == "auto" and not capture.has_masks and one_size and person_model_available()  # auto on a mixed rig: the background
 
 
 def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progress: bool, reduce: int = 1):
@@ -188,9 +194,6 @@ def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progres
     if not _uses_person(s, capture):
         return None, 0.0
     t0 = time.perf_counter()
-    if len(set(capture.image_sizes)) > 1:
-        raise ConfigError("the person model (observe.silhouette=person, K, or auto without masks) takes cameras of one image size; this rig mixes "
-                          + ", ".join(sorted({f'{w}x{h}' for w, h in capture.image_sizes})) + ": use observe.silhouette=background and scores without K")
     size, _ = s.observe.resolution(capture.image_size[0] // reduce, capture.image_size[1] // reduce)
     try:
         d = person_detections(capture, size, start, stop, run_dir=out, progress=progress)
