@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from _synthetic import room_cameras, walk
+from _synthetic import room_cameras
 from mocap_torch.body import load_body
 from mocap_torch.render import (
     hard_silhouette,

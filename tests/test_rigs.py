@@ -5,10 +5,8 @@ tracks; one whose video is 8 px narrower than its calibration loads with a
 warning that says what was assumed; a larger mismatch is refused with one line.
 """
 
-import math
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np

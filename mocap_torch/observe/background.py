@@ -7,7 +7,6 @@ resolution they are given (the observation model resizes both first).
 
 from __future__ import annotations
 
-from typing import Iterable
 
 import torch
 from torch import nn

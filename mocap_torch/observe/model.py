@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from .._checks import check_positive, check_range
-from ._checks import as_bool_masks, check_choice, check_images, check_masks
+from ._checks import check_choice, check_images, check_masks
 from .background import BACKGROUND_METHODS, _foreground
 from .distance import DISTANCE_METHODS, _METHODS as _DISTANCE, _check_max_distance
 from .edges import EDGE_METHODS, EDGE_MODES, _edges

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..cameras import Cameras
 from .raster import pixel_grid, project_parts

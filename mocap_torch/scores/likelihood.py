@@ -28,7 +28,7 @@ from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
-from .functional import PIXEL_FORMS, fuse, keypoint_score, pixel_score
+from .functional import PIXEL_FORMS, fuse, pixel_score
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
 from .modules import ChamferScore, KeypointScore, OrientationScore, PixelScore
 
