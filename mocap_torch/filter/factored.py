@@ -98,11 +98,11 @@ class FilterSettings:
     limb_search: int = 64
     limb_parts: str = "own"
     refine: str = "estimate"
-    refine_steps: int = 5
-    refine_step_size: float = 0.3
-    refine_k: int = 4
-    refine_prior: float = 0.0
-    refine_blur: float = 1.5
+    refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
+    refine_step_size: float = RefineSettings.step_size
+    refine_k: int = RefineSettings.k
+    refine_prior: float = RefineSettings.prior
+    refine_blur: float = RefineSettings.blur
 
     @property
     def refinement(self) -> RefineSettings:

@@ -297,11 +297,10 @@ def _observe_rig(images: torch.Tensor, masks, background, s: ObserveSettings, si
             images[idx, :, :h, :w], part(masks, w, h, pw, ph, idx), part(background, w, h, pw, ph, idx), one,
             part(person, w, h, pw, ph, idx), None if person_found is None else person_found[idx],
         )  # fmt: skip
-        for j, v in enumerate(idx):
-            sil[v, :, :ph, :pw] = o.silhouette[j]
-            edges[v, :, :ph, :pw] = o.edges[j]
-            dist[v, :, :ph, :pw] = o.distance[j]
-            area[v] = o.silhouette_area[j]
+        sil[idx, :, :ph, :pw] = o.silhouette
+        edges[idx, :, :ph, :pw] = o.edges
+        dist[idx, :, :ph, :pw] = o.distance
+        area[idx] = o.silhouette_area
     return Observations(silhouette=sil, edges=edges, distance=dist, scale=scale, size=(wc, hc), silhouette_area=area)
 
 

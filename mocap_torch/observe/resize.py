@@ -144,6 +144,5 @@ def resize_rig(images: torch.Tensor, sizes, scale: float, fill: float = 0.0) -> 
     for (w, h), idx in groups.items():
         size, _ = processing_size(w, h, scale=scale)
         small = resize_images(images[idx, :, :h, :w], size)
-        for j, v in enumerate(idx):
-            out[v, :, : size[1], : size[0]] = small[j]
+        out[idx, :, : size[1], : size[0]] = small
     return out
