@@ -251,6 +251,9 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths()}
     t0 = time.perf_counter()
     n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
+        log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", n, "" if n == 1 else "s")
+        return {"fitted": False, "seconds": 0.0}
     fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames))
     seconds = time.perf_counter() - t0
     if fit is None:

@@ -18,7 +18,11 @@ Sections:
   included) on the default scene at 640x480 input, PCO + Ad (50) and PCO + Sd
   (200), with 1 and 2 torch threads: over the whole run (the first frame's
   search and torch.compile's warm-up included) and after the first 10 frames,
-  and the split of a frame's time by stage.
+  and the split of a frame's time by stage; and each configuration as a user
+  sees it (``fps_user``): the whole ``mocap-track`` command, default outputs,
+  on a scene of the accuracy suite with furniture (``--user-scene``,
+  F1-cmu131-start), its wall time less that of a 1-frame run, ``--user-runs``
+  times (``fps_user_runs``; ``fps_user`` is their median).
 - scaling: how the default likelihood's time grows with particles, cameras, image size.
 - memory: peak resident memory of tracking runs of growing length.
 
@@ -28,9 +32,11 @@ Every figure is measured here, on this machine, and printed with it.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -167,6 +173,7 @@ def bench_tracking(args) -> list[dict]:
 
     register()
     rows = []
+    user_scene = _suite_scene(args.user_scene) if args.user_runs > 0 else None
     for threads in args.tracking_threads:
         for scores, diffusion, particles in (("PCO", "adaptive", 50), ("PCO", "static", 200)):
             over = [
@@ -182,7 +189,7 @@ def bench_tracking(args) -> list[dict]:
             # the split of a steady frame (after the first 10: the search and torch.compile's warm-up)
             st, n = info["stage_s_steady"], info["steady_frames"]
             split = {k: 1e3 * st.get(k, 0.0) / n for k, _ in STAGES}
-            total = 1e3 / summary["fps_steady"]
+            total = 1e3 / (summary["fps_steady"] or summary["fps"])  # fps_steady: None for runs of 10 frames or fewer
             likelihood_rest = 1e3 * st.get("likelihood", 0.0) / n - sum(split[k] for k in split if k.startswith("likelihood."))
             split["likelihood.fusion"] = max(likelihood_rest, 0.0)
             split["other"] = max(total - sum(split.values()), 0.0)
@@ -198,12 +205,98 @@ def bench_tracking(args) -> list[dict]:
                 f"over the run, {row['fps_steady'] or float('nan'):6.1f} after the first 10 frames",
                 flush=True,
             )
+            if args.user_runs > 0:
+                u = user_fps(args, user_scene, scores, diffusion, particles, threads)
+                runs = u["runs"]
+                row.update({
+                    "user_scene": u["scene"], "fps_user": statistics.median(r["fps_user"] for r in runs),
+                    "fps_user_runs": [r["fps_user"] for r in runs],
+                    "user_runs": runs,
+                })  # fmt: skip
+                print(
+                    f"      as a user sees it on {u['scene']} ({runs[0]['frames']} frames, whole command less a 1-frame run): "
+                    + ", ".join(f"{r['fps_user']:.1f}" for r in runs) + " frames/s (the body-shape fit in them: "
+                    + ", ".join(f"{r['body_shape_s']:.1f}" for r in runs) + f" s); {runs[0]['reinitialisations']} re-initialisations",
+                    flush=True,
+                )
             if row["body_shape_s"]:
                 print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
             print(f"      {total:7.2f} ms per steady frame:", flush=True)
             for k, label in STAGES + (("likelihood.fusion", "softmax fusion and the rest of the likelihood call"), ("other", "other (estimate, fit, outputs, Python)")):
                 print(f"      {split[k]:7.2f} ms/frame  {label}", flush=True)
     return rows
+
+
+def _suite_scene(name: str) -> Path:
+    """A scene of ``scripts/accuracy_suite.py`` by name (generated into its cache if missing), or a capture folder."""
+    if Path(name).expanduser().is_dir():
+        return Path(name).expanduser()
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("accuracy_suite", ROOT / "scripts" / "accuracy_suite.py")
+    suite = importlib.util.module_from_spec(spec)
+    sys.modules["accuracy_suite"] = suite  # its dataclasses look themselves up there
+    spec.loader.exec_module(suite)
+    match = [s for s in suite.SCENES if s.name == name or s.name.startswith(name + "-")]
+    if len(match) != 1:
+        raise SystemExit(f"benchmark: --user-scene {name!r} is neither a folder nor one suite scene ({', '.join(s.name for s in suite.SCENES)})")
+    path, what, _ = suite.generate(match[0], ROOT.parent / "shared", ROOT.parent / "shared" / "tools" / "foreign_scene", 150, 2)
+    if path is None:
+        raise SystemExit(f"benchmark: suite scene {name}: {what}")
+    return path
+
+
+def _wall(cmd: list[str], log: Path) -> float:
+    """Wall time of a whole command (seconds), its output to ``log``; it must succeed."""
+    t0 = time.perf_counter()
+    with open(log, "w") as fh:
+        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"benchmark: {' '.join(cmd)} exited {r.returncode}; see {log}")
+    return dt
+
+
+def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, threads: int) -> dict:
+    """Frames/s as a user sees them: the whole ``mocap-track`` command's wall time on ``scene``, less that of
+    a 1-frame run, over the frames between; ``args.user_runs`` pairs, each its own figure.
+
+    The commands are run as a user types them (default outputs: overlays every
+    50 frames, plots, the body-shape fit), with the inductor cache warm (a
+    first run warms it and is not counted). ``body_shape_s`` is run.json's
+    time of the shape fit, which a 1-frame run does not do; it holds the
+    tracking of the capture's first 2 s and torch.compile's warm-up, so it is
+    stated beside the figure, not taken out of it.
+    """
+    base = [
+        sys.executable, "-m", "mocap_torch.track", f"capture.path={scene}", f"scores={scores}", f"diffusion={diffusion}",
+        f"diffusion.particles={particles}", f"device.threads={threads}", "resume=false", *args.set,
+    ]  # fmt: skip
+    work = Path(args.workdir) / f"user_{scene.name}_{scores}_{diffusion}_{threads}"
+    n = args.user_frames
+
+    def one(k: int, nframes: int, tag: str) -> tuple[float, dict]:
+        out = work / f"{tag}{k}"
+        wall = _wall([*base, f"capture.frames={nframes}", f"hydra.run.dir={out}"], work / f"{tag}{k}.log")
+        info = json.loads((out / "run.json").read_text())
+        with open(out / "states.csv") as fh:
+            info["reinitialisations"] = sum(int(r["reinitialised"]) for r in csv.DictReader(fh))
+        return wall, info
+
+    work.mkdir(parents=True, exist_ok=True)
+    one(0, 1, "warm")  # fills the inductor cache for this config
+    runs = []
+    for k in range(args.user_runs):
+        w1, _ = one(k, 1, "one")
+        wn, info = one(k, n, "run")
+        frames = int(info["frames"][1] - info["frames"][0])
+        shape = float(info.get("stage_s", {}).get("body_shape") or 0.0)
+        runs.append({
+            "wall_s": wn, "wall_1frame_s": w1, "frames": frames, "body_shape_s": shape,
+            "fps_user": (frames - 1) / max(wn - w1, 1e-9),
+            "fps_steady": info.get("fps_steady"), "reinitialisations": info.get("reinitialisations"),
+        })  # fmt: skip
+    return {"scene": scene.name, "runs": runs}
 
 
 def bench_scaling(args) -> list[dict]:
@@ -286,6 +379,9 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-frames", type=int, nargs="+", default=[60, 300])
     ap.add_argument("--min-s", type=float, default=1.5, help="seconds per likelihood measurement")
     ap.add_argument("--workdir", default="/tmp/mocap_torch_benchmark")
+    ap.add_argument("--user-scene", default="F1-cmu131-start", help="capture folder, or accuracy-suite scene, of the user-visible frame rate (default F1-cmu131-start: furniture, a walk among it)")
+    ap.add_argument("--user-runs", type=int, default=3, help="user-visible measurements per tracking row (whole commands; 0 skips them)")
+    ap.add_argument("--user-frames", type=int, default=150, help="frames of the user-visible runs")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="mocap-track overrides of the tracking runs (e.g. filter.refine=none)")
     args = ap.parse_args(argv)
     from mocap_torch.scores import allow_recompiles

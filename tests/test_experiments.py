@@ -317,6 +317,41 @@ def test_tables_from_fabricated_sweeps(tmp_path):
     assert report_main([str(tmp_path / "nothing_here")]) == 2
 
 
+def test_ablation_of_refine_and_smoothing_over_suite_scenes(tmp_path):
+    """Suite-like runs (two capture folders, paper8): filter alone, + refine with smoothing (whose
+    ``raw`` errors are the unsmoothed + refine row); a third scene only one stage covers is left out."""
+    for scene in ("sceneA", "sceneB", "sceneC"):
+        (tmp_path / "caps" / scene).mkdir(parents=True)
+    stages = {
+        "filter": (["filter.refine=none"], {"sceneA": 20.0, "sceneB": 30.0, "sceneC": 90.0}),
+        "refine": (["output.smooth=butterworth"], {"sceneA": 10.0, "sceneB": 20.0}),
+    }
+    for label, (over, ankle) in stages.items():
+        for scene, cm in ankle.items():
+            folder = tmp_path / "suite" / label / scene
+            _fake_job(folder, [f"capture.path={tmp_path / 'caps' / scene}", *over], 5, 5, cm - 3, fps=8.0 if label == "filter" else 4.0,
+                      recovery=[0.2] if scene == "sceneB" else ())  # fmt: skip
+            if label == "refine":  # the smoothed trajectory is the run's; its raw one 2 cm worse in every joint
+                m = json.loads((folder / "metrics.json").read_text())
+                m["raw"] = {"joints_cm": {j: {"mean": v["mean"] + 2, "max": v["max"]} for j, v in m["joints_cm"].items()}, "recovery_s": [0.4]}
+                (folder / "metrics.json").write_text(json.dumps(m))
+    out = tmp_path / "report"
+    build_report([tmp_path / "suite"], out, plots=False)
+    rows = list(csv.DictReader(open(out / "ablation.csv")))
+    by = {r["stage"]: r for r in rows}
+    assert [r["stage"] for r in rows] == ["filter", "filter + refine", "filter + refine + smooth"]
+    assert all(r["body"] == "paper8" and r["scenes"] == "2" for r in rows)  # sceneC, filter alone only, left out
+    # LAnkle: filter (20 + 30) / 2; refine raw (12 + 22) / 2; smoothed (10 + 20) / 2
+    assert [float(by[s]["lankle_cm"]) for s in ("filter", "filter + refine", "filter + refine + smooth")] == [25.0, 17.0, 15.0]
+    assert by["filter"]["worst_scene"] == "sceneB" and float(by["filter"]["lankle_cm_worst"]) == 30.0
+    assert float(by["filter"]["recovery_s"]) == 0.2 and float(by["filter + refine"]["recovery_s"]) == 0.4
+    assert float(by["filter"]["fps"]) == 8.0 and float(by["filter + refine + smooth"]["fps"]) == 4.0
+    # MPJPE: the mean of the joints' means, in mm (Pelvis cm - 3 + 0, + 1, + 3 of the fabricated job: LAnkle - 3 + 4/3)
+    assert float(by["filter"]["mpjpe_mm"]) == pytest.approx(10 * (25.0 - 3 + 4 / 3))
+    md = (out / "report.md").read_text()
+    assert "## Ablation: filter, refinement, smoothing" in md and "| paper8 | PCO Ad 50 | filter + refine + smooth | 2 |" in md
+
+
 def test_reproduce_script_is_valid_bash():
     script = ROOT / "scripts" / "reproduce_paper.sh"
     assert os.access(script, os.X_OK)

@@ -14,11 +14,14 @@ cell is the mean +/- standard deviation over its seeds. Into ``--out``
   adaptive diffusion: 3D cm for Pelvis, LKnee, LAnkle), the cost of each
   configuration (ms per frame) and of adding the chamfer score C, the
   recovery after occlusion (Ad vs Sd, seconds, how many never recovered),
+  over jobs that span several scenes (an accuracy suite) the ablation of the
+  stages after the filter (filter alone, + refinement, + smoothing; per body,
+  scores and diffusion: errors, recovery, frames/s),
   every configuration ranked (for temperature sweeps), the incomplete jobs,
   and the provenance of the runs; the paper's published numbers stand
   beside ours in columns labelled "paper";
 - ``table1.csv``, ``table2.csv``, ``table3.csv``, ``cost.csv``,
-  ``recovery.csv``, ``configurations.csv``, ``jobs.csv``;
+  ``recovery.csv``, ``ablation.csv``, ``configurations.csv``, ``jobs.csv``;
 - ``errors_<scene>.png`` (bar charts with std) and
   ``error_over_time_<scene>.png`` (mean over seeds, occlusions shaded).
 
@@ -41,7 +44,7 @@ from .cli import main
 from .jobs import Job, _Groups, find_jobs
 from .paper import PAPER
 from .plots import scene_plots
-from .tables import CSV_HEADERS, configurations_table, cost_table, jobs_table, preamble, recovery_table, table1, table2, table3
+from .tables import CSV_HEADERS, ablation_table, configurations_table, cost_table, jobs_table, preamble, recovery_table, table1, table2, table3
 
 __all__ = ["PAPER", "Job", "find_jobs", "build_report", "main"]
 
@@ -68,6 +71,7 @@ def build_report(roots, out: str | Path, plots: bool = True) -> dict:
                 md += [f"![{title}]({name})", ""]
     for name, part in (
         ("recovery.csv", recovery_table(G)),
+        ("ablation.csv", ablation_table(G)),
         ("configurations.csv", configurations_table(G)),
         ("jobs.csv", jobs_table(roots, jobs, G, notes)),
     ):

@@ -27,6 +27,7 @@ __all__ = [
     "table3",
     "cost_table",
     "recovery_table",
+    "ablation_table",
     "configurations_table",
     "jobs_table",
 ]
@@ -38,6 +39,8 @@ CSV_HEADERS = {
     "table3.csv": ["scene", "joint", "runs", "mean_cm", "mean_cm_std", "max_cm", "max_cm_std", "paper_mean_cm", "paper_max_cm"],
     "cost.csv": ["scene", "scores", "diffusion", "particles", "runs", "ms_per_frame", "ms_per_frame_std", "likelihood_ms_per_frame", "observations_ms_per_frame", "relative_cost"],
     "recovery.csv": ["scene", "scores", "diffusion", "runs", "occlusions", "never", "recovery_s", "recovery_s_std", "paper_recovery_s"],
+    "ablation.csv": ["body", "scores", "diffusion", "particles", "stage", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
+                     "recovery_s", "recovery_s_max", "never", "fps", "refine_ms_per_frame"],
     "configurations.csv": ["scene", "scores", "diffusion", "settings", "runs", "pelvis_cm", "pelvis_cm_std", "pelvis_px", "pelvis_px_std", "lankle_px", "lankle_px_std", "ms_per_frame"],
     "jobs.csv": ["job", "complete", "problem", "scene", "scores", "diffusion", "seed", "particles", "pelvis_cm", "pelvis_px", "lankle_px", "fps", "version", "git_commit", "config_hash"],
 }  # fmt: skip
@@ -225,6 +228,104 @@ def recovery_table(G: _Groups) -> Part:
     md += ["", "The paper's numbers are for its virtual scene with obstacles (four cameras, all three scores): "
            "compare them with the `occlusion` scene's PCO row.", ""]  # fmt: skip
     return Part(md, rec_rows)
+
+
+# the stages of the ablation: what the tracker does after the filter (filter.refine, output.smooth)
+STAGE_FILTER, STAGE_REFINE, STAGE_SMOOTH = "filter", "filter + refine", "filter + refine + smooth"
+
+
+def _stages(job: Job) -> list[tuple[str, dict]]:
+    """The ablation stages one job measures, each with its metrics: a smoothed run also holds the
+    errors of its unsmoothed trajectory (``metrics.json`` ``raw``), so it measures two."""
+    m = job.metrics or {}
+    refine = str((job.config.get("filter") or {}).get("refine", "none"))
+    smooth = str((job.config.get("output") or {}).get("smooth", "none"))
+    before = STAGE_FILTER if refine == "none" else STAGE_REFINE
+    if smooth == "none":
+        return [(before, m)]
+    after = "filter + smooth" if refine == "none" else STAGE_SMOOTH
+    return ([(before, m["raw"])] if m.get("raw") else []) + [(after, m)]
+
+
+def ablation_table(G: _Groups) -> Part:
+    """What each stage after the filter does, over every scene of the jobs (an accuracy suite):
+    filter alone, + gradient refinement, + smoothing; per body model, scores and diffusion.
+
+    Only the scenes that every stage of a (body, scores, diffusion) family covers count, so the
+    rows of a family compare the same scenes. Empty unless the jobs span two scenes or more.
+    """
+    if len(G.scenes) < 2:
+        return Part([], [])
+    cells: dict[tuple, dict[str, list[tuple[dict, Job]]]] = defaultdict(lambda: defaultdict(list))
+    for j in G.jobs:
+        fam = (str((j.config.get("body") or {}).get("name", "?")), j.scores, j.diffusion, int((j.config.get("diffusion") or {}).get("particles", 0)))
+        for stage, m in _stages(j):
+            cells[fam + (stage,)][j.scene].append((m, j))
+    order = {STAGE_FILTER: 0, "filter + smooth": 1, STAGE_REFINE: 2, STAGE_SMOOTH: 3}
+    rows, csv_rows = [], []
+    fams = sorted({k[:4] for k in cells})
+    for fam in fams:
+        stages = sorted((k[4] for k in cells if k[:4] == fam), key=lambda s: order.get(s, 9))
+        common = set.intersection(*(set(cells[fam + (s,)]) for s in stages))
+        if len(common) < 2:
+            continue
+        for stage in stages:
+            per_scene = {sc: cells[fam + (stage,)][sc] for sc in sorted(common)}
+
+            def scene_mean(fn):
+                vals = {}
+                for sc, items in per_scene.items():
+                    v = [fn(m, j) for m, j in items]
+                    v = [x for x in v if x is not None and math.isfinite(x)]
+                    if v:
+                        vals[sc] = float(np.mean(v))
+                return vals
+
+            def joint(name):
+                return lambda m, j: ((m.get("joints_cm") or {}).get(name) or {}).get("mean")
+
+            def mpjpe(m, j):
+                means = [v.get("mean") for v in (m.get("joints_cm") or {}).values() if isinstance(v, dict) and v.get("mean") is not None]
+                return 10.0 * float(np.mean(means)) if means else None
+
+            pel, kne, ank, mp = (scene_mean(f) for f in (joint("Pelvis"), joint("LKnee"), joint("LAnkle"), mpjpe))
+            fps = scene_mean(lambda m, j: j.fps)
+            ref = scene_mean(lambda m, j: j.stage_ms("refine"))
+            rec, never = [], 0
+            for items in per_scene.values():
+                for m, _ in items:
+                    r = m.get("recovery_s") or []
+                    never += sum(x is None for x in r)
+                    rec += [float(x) for x in r if x is not None]
+            worst = max(ank, key=ank.get) if ank else None
+
+            def avg(d):
+                return float(np.mean(list(d.values()))) if d else None
+
+            def f(x, digits=1):
+                return DASH if x is None else f"{x:.{digits}f}"
+
+            body, scores, diffusion, particles = fam
+            dl = dict(DIFFUSIONS).get(diffusion, diffusion)
+            rows.append([body, f"{scores} {dl} {particles}", stage, len(common), f(avg(pel)), f(avg(kne)), f(avg(ank)), f(avg(mp), 0),
+                         DASH if worst is None else f"{ank[worst]:.1f} ({worst})", DASH if not rec else f"{np.mean(rec):.2f} / {max(rec):.2f}",
+                         never, f(avg(fps)), f(avg(ref), 1) if stage != STAGE_FILTER else DASH])  # fmt: skip
+            csv_rows.append([body, scores, diffusion, particles, stage, len(common), _num(avg(pel)), _num(avg(kne)), _num(avg(ank)), _num(avg(mp)),
+                             _num(ank.get(worst) if worst else None), worst or "", _num(float(np.mean(rec)) if rec else None),
+                             _num(max(rec) if rec else None), never, _num(avg(fps)), _num(avg(ref))])  # fmt: skip
+    if not rows:
+        return Part([], [])
+    md = ["## Ablation: filter, refinement, smoothing", ""]
+    md.append("Over the scenes that every stage of a row's family covers: the mean over scenes of each run's mean 3D error (cm); "
+              "MPJPE is the mean of all the model's joints (mm); recovery: mean / max seconds over the occlusions recovered from, "
+              "*never* how many were not; fps: the runs' tracking frames/s (run.json `fps`, the first frame's search included); "
+              "refine: the refinement stage's ms per frame. A smoothed run (output.smooth) gives two rows: its unsmoothed "
+              "trajectory's errors (metrics.json `raw`) and its smoothed one's.")  # fmt: skip
+    md.append("")
+    md += _md_table(["body", "configuration", "stage", "scenes", "Pelvis cm", "LKnee cm", "LAnkle cm", "MPJPE mm", "worst LAnkle cm",
+                     "recovery s", "never", "fps", "refine ms / frame"], rows)  # fmt: skip
+    md.append("")
+    return Part(md, csv_rows)
 
 
 def configurations_table(G: _Groups) -> Part:
