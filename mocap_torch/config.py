@@ -130,7 +130,8 @@ TemperaturesConfig = mirror(Temperatures, "TemperaturesConfig")
 ObserveConfig = mirror(ObserveSettings, "ObserveConfig")
 LikelihoodConfig = mirror(
     LikelihoodSettings, "LikelihoodConfig", exclude=("scores", "temperatures"),
-    extra={"compile": (bool, True), "profile": (bool, False)},  # compile: torch.compile the sample path; profile: time its stages (run.json)
+    # compile: torch.compile the sample path; native: the C lattice kernel on CPU (mocap_torch.scores.native); profile: time its stages (run.json)
+    extra={"compile": (bool, True), "native": (bool, True), "profile": (bool, False)},
 )  # fmt: skip
 FilterConfig = mirror(FilterSettings, "FilterConfig")
 DIFFUSION_CONFIGS = {name: mirror(cls, f"{name.capitalize()}DiffusionConfig") for name, cls in DIFFUSION_NODES.items()}
@@ -174,6 +175,7 @@ class TrackSettings:
     observe: ObserveSettings
     compile: bool = True
     profile: bool = False
+    native: bool = True
 
 
 def _node(cfg, key: str) -> dict:
@@ -205,14 +207,14 @@ def settings(cfg) -> TrackSettings:
     _build("scores: ", parse_scores, selection=scores)
     temperatures = _build("temperatures.", Temperatures, **_node(cfg, "temperatures"))
     lk = _node(cfg, "likelihood")
-    compile_, profile = bool(lk.pop("compile")), bool(lk.pop("profile"))
+    compile_, profile, native = bool(lk.pop("compile")), bool(lk.pop("profile")), bool(lk.pop("native"))
     likelihood = _build("likelihood.", LikelihoodSettings, scores=scores, temperatures=temperatures, **lk)
     d = _node(cfg, "diffusion")
     _build("", check_choice, value=d.get("name"), allowed=tuple(DIFFUSION_NODES), what="diffusion")
     diffusion = _build("diffusion.", DIFFUSION_NODES[d["name"]], **d)
     filt = _build("filter.", FilterSettings, **_node(cfg, "filter"))
     obs = _build("observe.", ObserveSettings, **_node(cfg, "observe"))
-    return TrackSettings(name, body.get("height"), likelihood, diffusion, filt, obs, compile_, profile)
+    return TrackSettings(name, body.get("height"), likelihood, diffusion, filt, obs, compile_, profile, native)
 
 
 def smoothing(cfg) -> SmoothSettings:

@@ -133,7 +133,7 @@ class Tracker:
         """A tracker from settings objects; ``height`` (metres) scales the body when ``s.height`` is None."""
         device = cameras.device
         body = load_body(s.body, height=s.height if s.height is not None else height, device=device)
-        likelihood = Likelihood(body, s.likelihood, compile=s.compile, profile=s.profile)
+        likelihood = Likelihood(body, s.likelihood, compile=s.compile, profile=s.profile, native=s.native)
         filt = FactoredFilter(body, likelihood, s.diffusion, fps, s.filter, seed=seed)
         observer = ObservationModel(s.observe, background=background).to(device)
         return cls(body, observer, likelihood, filt, cameras, obstacles, person)

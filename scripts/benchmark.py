@@ -11,9 +11,11 @@ Sections:
   ``full`` model, on ``../shared/data/sequenceB_1`` (four real 640x480 images
   and masks; observation maps precomputed at half resolution), for 1,000,
   4,000 and 20,000 particles, with 1 and 2 CPU threads (and CUDA when there is
-  one); torch.compile'd (the default) and, with ``--eager``, eager too; the
-  parts summed as the paper and the C++ reference do (``union=False``) and
-  their union (``union=True``, the tracker's default).
+  one); by the C lattice kernel (``native``, the tracker's default on CPU:
+  ``likelihood.native``), by the tensor path torch.compile'd (``compiled``)
+  and, with ``--eager``, eager too; the parts summed as the paper and the C++
+  reference do (``union=False``) and their union (``union=True``, the
+  tracker's default).
 - tracking: frames per second end to end (PNG decoding and observations
   included) on the default scene at 640x480 input, PCO + Ad (50) and PCO + Sd
   (200), with 1 and 2 torch threads: over the whole run (the first frame's
@@ -126,24 +128,26 @@ def bench_likelihood(args) -> list[dict]:
     for device in devices:
         maps = _sequence_maps(device)
         body = load_body("full", device=device)
-        for compiled in [True] + ([False] if args.eager else []):
+        # the C kernel (likelihood.native, the tracker's default on CPU), then the tensor path compiled (and eager)
+        paths = ([("native", True, True)] if device == "cpu" else []) + [("compiled", True, False)] + ([("eager", False, False)] if args.eager else [])
+        for path, compiled, use_native in paths:
             for union in (False, True):
-                lik = Likelihood(body, scores="PC", union=union, compile=compiled)
+                lik = Likelihood(body, scores="PC", union=union, compile=compiled, native=use_native)
                 for threads in ([1, 2] if device == "cpu" else [torch.get_num_threads()]):
                     torch.set_num_threads(threads)
                     for n in args.particles:
-                        if union and not compiled and n > args.union_max:
+                        if union and path == "eager" and n > args.union_max:
                             continue  # eager pair tests of 20,000 particles need ~8 GB
                         q = _poses(body, n)
                         with torch.no_grad():
                             dt = _time(lambda: lik.scores(q, maps), min_s=args.min_s)
                         row = {
-                            "particles": n, "threads": threads, "device": device, "compiled": compiled,
+                            "particles": n, "threads": threads, "device": device, "compiled": compiled, "native": use_native, "path": path,
                             "union": union, "evals_per_s": n * len(maps.cameras) / dt, "ms_per_call": dt * 1e3,
                         }  # fmt: skip
                         rows.append(row)
                         print(
-                            f"  likelihood {device:4} threads={threads} compiled={compiled!s:5} union={union!s:5} "
+                            f"  likelihood {device:4} threads={threads} {path:8} union={union!s:5} "
                             f"P={n:6d}: {row['evals_per_s']:12,.0f} evals/s ({dt * 1e3:8.2f} ms)",
                             flush=True,
                         )
@@ -306,7 +310,7 @@ def bench_scaling(args) -> list[dict]:
     rows = []
     torch.set_num_threads(args.threads)
     body = load_body("full")
-    lik = Likelihood(body, scores="PC", compile=True, union=True)  # the tracker's defaults
+    lik = Likelihood(body, scores="PC", compile=True, union=True, native=True)  # the tracker's defaults
     base = _sequence_maps("cpu")
 
     def one(kind, value, maps, n):

@@ -9,7 +9,7 @@ from _synthetic import maps_for, other_body, room_cameras
 from mocap_torch.body import load_body
 from mocap_torch.capture import Obstacle
 from mocap_torch.render.occluders import obstacle_depth
-from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, lattice_overlap, pixel_score
+from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, lattice_overlap, native, pixel_score
 
 
 def _lattice(ax, ay, bx, by, r0, r1, n_along, across):
@@ -130,3 +130,71 @@ def test_likelihood_scores_are_the_kernels(frame):
     assert torch.allclose(s["C"].double(), chamfer_score(ref[2], ref[3]).t(), rtol=1e-4, atol=1e-4)
     iou = lik.pixel(qs, fm, iou=True)
     assert torch.allclose(iou.double(), pixel_score(ref[0], ref[1], S, iou=True).t(), rtol=1e-4, atol=1e-6)
+
+
+# ------------------------------------------------------------------ the C kernel (mocap_torch.scores.native)
+
+needs_native = pytest.mark.skipif(not native.available(), reason="no C compiler: the native kernel cannot be built")
+
+
+@needs_native
+@pytest.mark.parametrize("union", [False, True])
+@pytest.mark.parametrize("occluded", [False, True])
+@pytest.mark.parametrize("partial", [False, True])
+def test_native_kernel_equals_the_tensor_path(frame, union, occluded, partial):
+    """Within 1e-5 of lattice_overlap's sums, on 37 particles (two tiles of 16 and a partial one), parts absent."""
+    model, cams, maps, _, dist, occ = frame
+    g = torch.Generator().manual_seed(5)
+    qs = model.clamp(model.zero_pose(37) + 0.4 * torch.randn(37, model.D, generator=g))
+    qs[:, :2] = torch.tensor([3.4, 2.9]) + 0.3 * torch.randn(37, 2, generator=g)
+    lik = Likelihood(model)
+    caps, valid = lik._project(qs, cams)
+    valid = valid & (torch.rand(valid.shape, generator=g) > 0.1)  # some parts behind the camera
+    w = lik.part_weight(model.factors[1].cumulative_parts if partial else None)
+    args = (caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, True, True, union, occ if occluded else None)
+    want = lattice_overlap(*args, lookup="nearest")
+    got = native.lattice_overlap_native(*args)
+    for g_, w_ in zip(got, want):
+        torch.testing.assert_close(g_, w_, rtol=1e-5, atol=1e-5)
+    assert want.area.sum() > 0 and want.count.sum() > 0
+    for pixel, chamfer in ((True, False), (False, True)):  # one sum alone: the other is None
+        o = native.lattice_overlap_native(caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, pixel, chamfer, union, None)
+        assert (o.inter is None) != pixel and (o.count is None) != chamfer
+
+
+@needs_native
+def test_likelihood_native_equals_tensor_path(frame):
+    """The weights' scores, the fit's IoU and the search's P: native or not, the same to 1e-5."""
+    model, cams, maps, qs, dist, occ = frame
+    fm = FrameMaps(cams, maps.silhouette, dist, maps.silhouette_area, 30.0, occluder_depth=occ)
+    ref, fast = Likelihood(model, scores="PCO"), Likelihood(model, scores="PCO", native=True)
+    with torch.no_grad():
+        for parts in (None, model.factors[1].cumulative_parts):
+            a, b = ref.scores(qs, fm, parts=parts), fast.scores(qs, fm, parts=parts)
+            for k in a:
+                torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(fast.pixel(qs, fm, iou=True), ref.pixel(qs, fm, iou=True), rtol=1e-5, atol=1e-6)
+    # with gradients asked for, the tensor path runs (the C kernel has none)
+    q = qs.clone().requires_grad_(True)
+    fast.objective(q, fm).sum().backward()
+    assert q.grad is not None and torch.isfinite(q.grad).all()
+
+
+def test_native_off_falls_back_to_the_tensor_path(frame, monkeypatch):
+    """MOCAP_TORCH_NATIVE=0 turns the kernel off; unavailable (no compiler), a likelihood asked for it scores by tensors."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from mocap_torch.scores import native; assert not native.available(); print('off')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "MOCAP_TORCH_NATIVE": "0"}, timeout=120)
+    assert r.returncode == 0 and "off" in r.stdout, r.stderr[-2000:]
+    model, cams, maps, qs, dist, occ = frame
+    fm = FrameMaps(cams, maps.silhouette, dist, maps.silhouette_area, 30.0, occluder_depth=occ)
+    monkeypatch.setattr(native, "_tried", True)
+    monkeypatch.setattr(native, "_lib", None)
+    assert not native.available()
+    with torch.no_grad():
+        a, b = Likelihood(model, scores="PC").scores(qs, fm), Likelihood(model, scores="PC", native=True).scores(qs, fm)
+    for k in a:
+        torch.testing.assert_close(b[k], a[k])

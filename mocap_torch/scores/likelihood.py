@@ -11,7 +11,7 @@ projected against the frame's detected keypoints (``FrameMaps.keypoints``),
 batched over particles x cameras x joints.
 
 Settings that decide the result live in the frozen :class:`LikelihoodSettings`;
-``compile`` and ``profile`` (how fast, and whether it is timed) are apart.
+``compile``, ``native`` and ``profile`` (how fast, and whether it is timed) are apart.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
 from .functional import PIXEL_FORMS, fuse, pixel_score
+from . import native
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
 from .modules import ChamferScore, KeypointScore, OrientationScore, PixelScore
 
@@ -195,9 +196,16 @@ class Likelihood(nn.Module):
             in ``timings`` (synchronising CUDA first). Compiled, the lattice
             and its lookups are one fused kernel: its time is the ``scores``
             stage (rendering the sample lattice included).
+        native: on CPU, compute the lattice sums of ``"nearest"`` lookups
+            without gradients (the particle weights, the fit, the search) by
+            the C kernel of :mod:`mocap_torch.scores.native` (the same sums to
+            float32 rounding, several times faster for the union of parts);
+            where it cannot be built the tensor path runs.
     """
 
-    def __init__(self, body: BodyModel, settings: LikelihoodSettings | None = None, *, compile: bool = False, profile: bool = False, **overrides):
+    def __init__(
+        self, body: BodyModel, settings: LikelihoodSettings | None = None, *, compile: bool = False, profile: bool = False, native: bool = False, **overrides
+    ):
         super().__init__()
         settings = settings if settings is not None else LikelihoodSettings()
         self.settings = dataclasses.replace(settings, **overrides) if overrides else settings
@@ -209,6 +217,7 @@ class Likelihood(nn.Module):
         self._joint_weights: dict = {}
         self._joint_dofs: torch.Tensor | None = None
         self.profile = bool(profile)
+        self.native = bool(native)
         self.timings: dict[str, float] = {}
         self._part_weights: dict = {}
         # separate compiled stages: fused as one graph, inductor recomputes the
@@ -294,7 +303,30 @@ class Likelihood(nn.Module):
             caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
             return self._scores_impl(caps, valid, *args)
         caps, valid = self._project(q, maps.cameras)
+        if self._native_ok(caps, self.settings.lookup):
+            t = time.perf_counter() if self.profile else 0.0
+            s = self.settings
+            pixel, chamfer = "P" in self.selected, "C" in self.selected
+            o = native.lattice_overlap_native(
+                caps, valid, part_weight, maps.silhouette, maps.distance, maps.max_distance,
+                s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, args[-1],
+            )  # fmt: skip
+            out = (self.P(o.inter, o.area, maps.silhouette_area[:, None]).t() if pixel else None, self.C(o.distance_sum, o.count).t() if chamfer else None)
+            if self.profile:
+                self._tick("scores", t)
+            return out
         return self._run("scores", caps, valid, *args)
+
+    def _native_ok(self, caps: Capsules, lookup: str) -> bool:
+        """The C kernel (:mod:`mocap_torch.scores.native`) computes this call: asked for, and able to."""
+        return self.native and native.supports(caps, lookup, torch.is_grad_enabled() and caps.ax.requires_grad)
+
+    def _lattice(self, caps, valid, part_weight, silhouette, distance, max_distance, pixel, chamfer, union, occluders, lookup) -> Overlap:
+        """:func:`lattice_overlap` of the settings' lattice, by the C kernel where it can."""
+        s = self.settings
+        if self._native_ok(caps, lookup):
+            return native.lattice_overlap_native(caps, valid, part_weight, silhouette, distance, max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, union, occluders)
+        return lattice_overlap(caps, valid, part_weight, silhouette, distance, max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, union, occluders, lookup)
 
     def part_weight(self, parts) -> torch.Tensor:
         """``(L,)`` 1 for the selected parts (all when ``parts`` is None), cached per selection."""
@@ -398,9 +430,9 @@ class Likelihood(nn.Module):
         use_occ = s.occluders if occluders is None else occluders
         kin = self.body(q)
         caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
-        o = lattice_overlap(
+        o = self._lattice(
             caps, valid, self.part_weight(parts), maps.silhouette, maps.distance, maps.max_distance,
-            s.n_along, s.n_across, s.n_outline, True, chamfer, union, maps.occluder_depth if use_occ else None, s.lookup,
+            True, chamfer, union, maps.occluder_depth if use_occ else None, s.lookup,
         )  # fmt: skip
         return Overlap(*(None if x is None else x.t() for x in o))
 

@@ -1,0 +1,179 @@
+"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients.
+
+The tensor path tests every lattice point of every part against every other
+part for the union of parts (``likelihood.union``): ``L^2`` work per particle
+and camera. The C kernel works in tiles of one camera and 16 particles, the
+particles in this CPU's vectors, in OpenMP threads (``torch.get_num_threads()``),
+and tests a pair of parts only where their bounding boxes meet for some
+particle of the tile. Its arithmetic follows the tensor path operation by
+operation, so the sums agree to float32 rounding (``tests/test_kernel.py``).
+
+It is compiled on first use with the system's C compiler (``$CC``, else
+``cc``; about a second), for this CPU (``-march=native``), into
+``$MOCAP_TORCH_CACHE/native`` (default ``~/.cache/mocap_torch/native``) and
+loaded with :mod:`ctypes`: no torch headers, no build step at install.
+Without a compiler (or with ``MOCAP_TORCH_NATIVE=0``) :func:`available` is
+False and the likelihood keeps the tensor path, with one log line saying so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import torch
+
+from ..kernel import Capsules, Overlap
+
+__all__ = ["available", "lattice_overlap_native", "library_path"]
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("lattice.c")
+# -ffp-contract=off: no fused multiply-add, so each operation rounds as the tensor path's does;
+# -march=native: the particles of a tile in this CPU's widest vectors (2.5x the speed of SSE2 here)
+FLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno")
+MAX_PARTS = 64  # lattice.c's MAX_PARTS
+
+_lib = None
+_tried = False
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("MOCAP_TORCH_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "mocap_torch") / "native"
+
+
+def _cpu() -> str:
+    """What ``-march=native`` compiles for: the machine and its instruction-set flags (a cache shared by
+    several machines, a cluster's home directory, keeps one library per kind of CPU)."""
+    flags = ""
+    try:
+        flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    return platform.machine() + flags
+
+
+def library_path(openmp: bool = True) -> Path:
+    """Where the compiled kernel of this source, these flags and this CPU lives."""
+    h = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode() + bytes([openmp]) + _cpu().encode()).hexdigest()[:16]
+    return _cache_dir() / f"lattice-{h}{'' if openmp else '-serial'}.so"
+
+
+def _build(openmp: bool) -> Path:
+    out = library_path(openmp)
+    if out.is_file():
+        return out
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise OSError("no C compiler found (set CC)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+    os.close(fd)
+    try:
+        cmd = [cc, *FLAGS, *(["-fopenmp"] if openmp else []), "-o", tmp, str(SOURCE), "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        if r.returncode != 0:
+            raise OSError(f"{' '.join(cmd)} failed: {r.stderr.strip()[-500:]}")
+        os.replace(tmp, out)  # another process may have built it meanwhile: the same bytes
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def _load():
+    global _lib, _tried
+    if _tried:
+        return _lib
+    _tried = True
+    if os.environ.get("MOCAP_TORCH_NATIVE", "1") == "0":
+        log.info("native lattice kernel: off (MOCAP_TORCH_NATIVE=0); the tensor path scores")
+        return None
+    errors = []
+    for openmp in (True, False):
+        try:
+            lib = ctypes.CDLL(str(_build(openmp)))
+            break
+        except OSError as e:
+            errors.append(str(e))
+    else:
+        log.info("native lattice kernel unavailable (%s); the tensor path scores", "; ".join(errors))
+        return None
+    f = lib.mocap_lattice_overlap
+    f.restype = ctypes.c_int
+    p, i = ctypes.c_void_p, ctypes.c_int
+    f.argtypes = [p, p, p, p, p, i, i, i, i, i, ctypes.c_float, i, i, i, i, i, i, i, p, p, p, p]
+    _lib = lib
+    return _lib
+
+
+def available() -> bool:
+    """The C kernel is compiled and loaded (built on the first call)."""
+    return _load() is not None
+
+
+def supports(capsules: Capsules, lookup: str, needs_grad: bool) -> bool:
+    """The C kernel can compute this call: CPU float32, nearest lookups, no gradients, at most 64 parts."""
+    ax = capsules.ax
+    return (
+        lookup == "nearest" and not needs_grad and ax.device.type == "cpu" and ax.dtype == torch.float32
+        and ax.shape[1] <= MAX_PARTS and available()
+    )  # fmt: skip
+
+
+def _plane(x: torch.Tensor | None):
+    """A (V, 1, H, W) map as a contiguous float32 (V, H, W) and its pointer (None: NULL)."""
+    if x is None:
+        return None, None
+    x = x.reshape(x.shape[0], x.shape[-2], x.shape[-1]).to(torch.float32).contiguous()
+    return x, x.data_ptr()
+
+
+def lattice_overlap_native(
+    capsules: Capsules,
+    valid: torch.Tensor,
+    part_weight: torch.Tensor,
+    silhouette: torch.Tensor,
+    distance: torch.Tensor,
+    max_distance: float,
+    n_along: int,
+    n_across: int,
+    n_outline: int,
+    pixel: bool = True,
+    chamfer: bool = True,
+    union: bool = True,
+    occluder_depth: torch.Tensor | None = None,
+) -> Overlap:
+    """:func:`~mocap_torch.scores.kernel.lattice_overlap` with ``lookup="nearest"``, by the C kernel: the sums ``(V, P)``."""
+    lib = _load()
+    if lib is None:
+        raise RuntimeError("the native lattice kernel is not available")
+    V, L, P = valid.shape
+    caps = torch.stack([c.to(torch.float32) for c in capsules]).contiguous()  # (8, V, L, P)
+    present = (valid.to(torch.float32) * part_weight.to(torch.float32).view(1, L, 1)).contiguous()
+    sil, sil_p = _plane(silhouette if pixel else None)
+    dist, dist_p = _plane(distance if chamfer else None)
+    occ, occ_p = _plane(occluder_depth)
+    H, W = (silhouette if pixel else distance).shape[-2:]
+    out = torch.zeros(4, V, P, dtype=torch.float32)
+    rc = lib.mocap_lattice_overlap(
+        caps.data_ptr(), present.data_ptr(), sil_p, dist_p, occ_p, V, L, P, H, W, float(max_distance),
+        int(n_along), int(n_across), int(n_outline), int(pixel), int(chamfer), int(union), int(torch.get_num_threads()),
+        out[0].data_ptr(), out[1].data_ptr(), out[2].data_ptr(), out[3].data_ptr(),
+    )  # fmt: skip
+    if rc != 0:
+        raise RuntimeError(f"native lattice kernel failed ({rc})")
+    del caps, present, sil, dist, occ  # kept alive until the call returned
+    dt = capsules.ax.dtype
+    return Overlap(
+        out[0].to(dt) if pixel else None, out[1].to(dt) if pixel else None, out[2].to(dt) if chamfer else None, out[3].to(dt) if chamfer else None
+    )

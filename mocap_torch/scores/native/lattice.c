@@ -1,0 +1,186 @@
+/* The lattice overlap kernel of mocap_torch.scores.kernel.lattice_overlap ("nearest" lookups), in C.
+
+   Work comes in tiles of one camera and B particles (OpenMP threads over the tiles). The particles of a
+   tile are the innermost, fixed-size arrays, so the compiler vectorises the arithmetic over them. The
+   union of parts is what makes the tensor path slow: every point of every part is tested against every
+   other part, L^2 work per particle and camera. Here a pair of parts is tested only where, for some
+   particle of the tile, their bounding boxes overlap (elsewhere no point of one lies in the other).
+   The arithmetic follows the tensor path operation by operation, in float32 (no fused multiply-add:
+   built with -ffp-contract=off), so that the points land on the same pixels; the sums are kept in
+   double. Compiled and loaded by mocap_torch/scores/native/__init__.py (ctypes, no torch headers). */
+
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define MAX_PARTS 64
+#define B 16 /* particles per tile */
+
+typedef struct {
+    float ax[B], ay[B], bx[B], by[B], r0[B], r1[B], z0[B], z1[B], w[B];
+    float ex[B], ey[B], len2[B];                  /* axis vector; its squared length (>= 1e-9), inside test */
+    float length[B], ux[B], uy[B], total[B];      /* the lattice's frame */
+    float x0[B], x1[B], y0[B], y1[B];             /* bounding box (largest radius), pixels */
+    int present;                                  /* some particle of the tile has the part */
+} Part;
+
+static inline float clampf(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* image (H, W) at the pixel nearest (x, y), round half to even as torch.round; off the image: outside */
+static inline float read_nearest(const float *img, int H, int W, float x, float y, float outside) {
+    float u = nearbyintf(x), v = nearbyintf(y);
+    if (!(u >= 0.0f && u <= (float)(W - 1) && v >= 0.0f && v <= (float)(H - 1))) return outside;
+    return img[(int64_t)v * W + (int64_t)u];
+}
+
+/* cover[b] += presence of part q where it holds point (x[b], y[b]) (the tensor path's covered()) */
+static inline void add_cover(const Part *q, const float *x, const float *y, float margin, float *cover) {
+    for (int b = 0; b < B; ++b) {
+        float t = ((x[b] - q->ax[b]) * q->ex[b] + (y[b] - q->ay[b]) * q->ey[b]) / q->len2[b];
+        t = clampf(t, 0.0f, 1.0f);
+        float dx = x[b] - (q->ax[b] + t * q->ex[b]), dy = y[b] - (q->ay[b] + t * q->ey[b]);
+        float r = q->r0[b] + t * (q->r1[b] - q->r0[b]) - margin;
+        float rr = (r * r) * (r > 0.0f ? 1.0f : 0.0f);
+        cover[b] += ((dx * dx + dy * dy) < rr) ? q->w[b] : 0.0f;
+    }
+}
+
+/* the points of capsule_lattice() (mocap_torch.render.raster) at one station ``along`` and offset ``across`` */
+static inline void station(const Part *p, float along, float across, float n_along, float across_cell, float *x, float *y, float *area,
+                           float *frac) {
+    for (int b = 0; b < B; ++b) {
+        float ell = along * p->total[b] - p->r0[b];
+        float f = clampf(ell / p->length[b], 0.0f, 1.0f);
+        float r = p->r0[b] + f * (p->r1[b] - p->r0[b]);
+        float before = -ell > 0.0f ? -ell : 0.0f;
+        float after = (ell - p->length[b]) > 0.0f ? (ell - p->length[b]) : 0.0f;
+        float c0 = p->r0[b] * p->r0[b] - before * before, c1 = p->r1[b] * p->r1[b] - after * after;
+        float w_cap0 = sqrtf(c0 > 0.0f ? c0 : 0.0f), w_cap1 = sqrtf(c1 > 0.0f ? c1 : 0.0f);
+        float w = before > 0.0f ? w_cap0 : (after > 0.0f ? w_cap1 : r);
+        float cx = p->ax[b] + ell * p->ux[b], cy = p->ay[b] + ell * p->uy[b];
+        float off = across * w;
+        x[b] = cx - off * p->uy[b];
+        y[b] = cy + off * p->ux[b];
+        area[b] = (p->total[b] / n_along) * across_cell * w;
+        frac[b] = f;
+    }
+}
+
+/* caps (8, V, L, P): ax, ay, bx, by, r0, r1, z0, z1; present (V, L, P); sil, dist, occ (V, H, W) or NULL;
+   inter, area, dsum, count (V, P), written where their sums are asked for. Returns 0, or -1 if L is too large. */
+int mocap_lattice_overlap(const float *caps, const float *present, const float *sil, const float *dist, const float *occ,
+                          int V, int L, int P, int H, int W, float max_distance, int n_along, int n_across, int n_outline,
+                          int pixel, int chamfer, int use_union, int threads,
+                          float *inter, float *area, float *dsum, float *count) {
+    if (L > MAX_PARTS) return -1;
+    const int64_t VLP = (int64_t)V * L * P, LP = (int64_t)L * P, HW = (int64_t)H * W;
+    const int tiles = (P + B - 1) / B;
+    const float across_cell = (float)(2.0 / (double)n_across);
+    const float margin_occ = 0.15f;
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 4)
+    for (int64_t vt = 0; vt < (int64_t)V * tiles; ++vt) {
+        const int v = (int)(vt / tiles), p0 = (int)(vt % tiles) * B;
+        const int nb = P - p0 < B ? P - p0 : B;
+        Part parts[MAX_PARTS];
+        for (int l = 0; l < L; ++l) {
+            Part *q = &parts[l];
+            const int64_t o = (int64_t)v * LP + (int64_t)l * P + p0;
+            q->present = 0;
+            for (int b = 0; b < B; ++b) {
+                const int bb = b < nb ? b : 0; /* lanes past the last particle copy the first, with no presence */
+                q->ax[b] = caps[0 * VLP + o + bb]; q->ay[b] = caps[1 * VLP + o + bb];
+                q->bx[b] = caps[2 * VLP + o + bb]; q->by[b] = caps[3 * VLP + o + bb];
+                q->r0[b] = caps[4 * VLP + o + bb]; q->r1[b] = caps[5 * VLP + o + bb];
+                q->z0[b] = caps[6 * VLP + o + bb]; q->z1[b] = caps[7 * VLP + o + bb];
+                q->w[b] = b < nb ? present[o + bb] : 0.0f;
+                q->present |= q->w[b] != 0.0f;
+            }
+            for (int b = 0; b < B; ++b) {
+                q->ex[b] = q->bx[b] - q->ax[b]; q->ey[b] = q->by[b] - q->ay[b];
+                float l2 = q->ex[b] * q->ex[b] + q->ey[b] * q->ey[b];
+                q->len2[b] = l2 > 1e-9f ? l2 : 1e-9f;
+                float len = sqrtf(l2);
+                q->length[b] = len > 1e-6f ? len : 1e-6f;
+                q->ux[b] = q->ex[b] / q->length[b]; q->uy[b] = q->ey[b] / q->length[b];
+                q->total[b] = q->r0[b] + q->length[b] + q->r1[b];
+                float rmax = (q->r0[b] > q->r1[b] ? q->r0[b] : q->r1[b]) + 1e-3f; /* a hair wider: the box only rejects */
+                int none = !(rmax > 0.0f) || q->w[b] == 0.0f;                   /* no radius or absent: covers nothing */
+                q->x0[b] = none ? INFINITY : (q->ax[b] < q->bx[b] ? q->ax[b] : q->bx[b]) - rmax;
+                q->x1[b] = none ? -INFINITY : (q->ax[b] > q->bx[b] ? q->ax[b] : q->bx[b]) + rmax;
+                q->y0[b] = none ? INFINITY : (q->ay[b] < q->by[b] ? q->ay[b] : q->by[b]) - rmax;
+                q->y1[b] = none ? -INFINITY : (q->ay[b] > q->by[b] ? q->ay[b] : q->by[b]) + rmax;
+            }
+        }
+        const float *S = sil ? sil + v * HW : NULL, *D = dist ? dist + v * HW : NULL, *O = occ ? occ + v * HW : NULL;
+        double s_inter[B] = {0}, s_area[B] = {0}, s_d[B] = {0}, s_n[B] = {0};
+        float x[B], y[B], a[B], frac[B], cover[B], wt[B];
+        for (int l = 0; l < L; ++l) {
+            const Part *p = &parts[l];
+            if (!p->present) continue;
+            int near[MAX_PARTS], n_near = 0; /* the parts whose box meets this one's for some particle */
+            if (use_union) {
+                for (int j = 0; j < L; ++j) {
+                    const Part *q = &parts[j];
+                    if (j == l || !q->present) continue;
+                    int meet = 0;
+                    for (int b = 0; b < B; ++b)
+                        meet |= (q->x0[b] <= p->x1[b]) & (q->x1[b] >= p->x0[b]) & (q->y0[b] <= p->y1[b]) & (q->y1[b] >= p->y0[b]);
+                    if (meet) near[n_near++] = j;
+                }
+            }
+            if (pixel) {
+                for (int ia = 0; ia < n_along; ++ia) {
+                    float along = ((float)ia + 0.5f) / (float)n_along;
+                    for (int ic = 0; ic < n_across; ++ic) {
+                        float across = -1.0f + (2.0f * (float)ic + 1.0f) / (float)n_across;
+                        station(p, along, across, (float)n_along, across_cell, x, y, a, frac);
+                        for (int b = 0; b < B; ++b) wt[b] = a[b] * p->w[b];
+                        if (O)
+                            for (int b = 0; b < B; ++b) {
+                                float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
+                                wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - margin_occ ? 1.0f : 0.0f);
+                            }
+                        if (n_near) {
+                            for (int b = 0; b < B; ++b) cover[b] = 0.0f;
+                            for (int k = 0; k < n_near; ++k) add_cover(&parts[near[k]], x, y, 0.0f, cover);
+                            for (int b = 0; b < B; ++b) wt[b] = wt[b] / (1.0f + cover[b]);
+                        }
+                        for (int b = 0; b < nb; ++b) {
+                            s_area[b] += wt[b];
+                            s_inter[b] += read_nearest(S, H, W, x[b], y[b], 0.0f) * wt[b];
+                        }
+                    }
+                }
+            }
+            if (chamfer) {
+                for (int it = 0; it < n_outline; ++it) {
+                    float along = ((float)it + 0.5f) / (float)n_outline;
+                    for (int side = 0; side < 2; ++side) {
+                        station(p, along, side == 0 ? 1.0f : -1.0f, (float)n_outline, 2.0f, x, y, a, frac);
+                        for (int b = 0; b < B; ++b) wt[b] = p->w[b];
+                        if (O)
+                            for (int b = 0; b < B; ++b) {
+                                float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
+                                wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - margin_occ ? 1.0f : 0.0f);
+                            }
+                        if (n_near) {
+                            for (int b = 0; b < B; ++b) cover[b] = 0.0f;
+                            for (int k = 0; k < n_near; ++k) add_cover(&parts[near[k]], x, y, 1.0f, cover);
+                            for (int b = 0; b < B; ++b) wt[b] = cover[b] == 0.0f ? wt[b] : 0.0f;
+                        }
+                        for (int b = 0; b < nb; ++b) {
+                            s_d[b] += read_nearest(D, H, W, x[b], y[b], max_distance) * wt[b];
+                            s_n[b] += wt[b];
+                        }
+                    }
+                }
+            }
+        }
+        for (int b = 0; b < nb; ++b) {
+            const int64_t i = (int64_t)v * P + p0 + b;
+            if (pixel) { inter[i] = (float)s_inter[b]; area[i] = (float)s_area[b]; }
+            if (chamfer) { dsum[i] = (float)s_d[b]; count[i] = (float)s_n[b]; }
+        }
+    }
+    return 0;
+}
