@@ -103,7 +103,7 @@ def _load():
         try:
             lib = ctypes.CDLL(str(_build(openmp)))
             break
-        except OSError as e:
+        except (OSError, subprocess.SubprocessError) as e:  # no compiler, a failed build, an unwritable cache
             errors.append(str(e))
     else:
         log.info("native lattice kernel unavailable (%s); the tensor path scores", "; ".join(errors))

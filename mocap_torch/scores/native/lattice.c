@@ -35,6 +35,9 @@ static inline float read_nearest(const float *img, int H, int W, float x, float 
 
 /* cover[b] += presence of part q where it holds point (x[b], y[b]) (the tensor path's covered()) */
 static inline void add_cover(const Part *q, const float *x, const float *y, float margin, float *cover) {
+    int meet = 0; /* no point of the tile in q's box: q covers none of them */
+    for (int b = 0; b < B; ++b) meet |= (x[b] >= q->x0[b]) & (x[b] <= q->x1[b]) & (y[b] >= q->y0[b]) & (y[b] <= q->y1[b]);
+    if (!meet) return;
     for (int b = 0; b < B; ++b) {
         float t = ((x[b] - q->ax[b]) * q->ex[b] + (y[b] - q->ay[b]) * q->ey[b]) / q->len2[b];
         t = clampf(t, 0.0f, 1.0f);
