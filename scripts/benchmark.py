@@ -223,6 +223,11 @@ def bench_tracking(args) -> list[dict]:
                     + ", ".join(f"{r['body_shape_s']:.1f}" for r in runs) + f" s); {runs[0]['reinitialisations']} re-initialisations",
                     flush=True,
                 )
+                print(
+                    "      a 1-frame command: " + ", ".join(f"{r['wall_1frame_s']:.1f}" for r in runs) + " s, of which its frame "
+                    "(run.json elapsed_s: the search and torch.compile's warm-up from the cache): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
+                    flush=True,
+                )
             if row["body_shape_s"]:
                 print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
             print(f"      {total:7.2f} ms per steady frame:", flush=True)
@@ -291,12 +296,12 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
     one(0, 1, "warm")  # fills the inductor cache for this config
     runs = []
     for k in range(args.user_runs):
-        w1, _ = one(k, 1, "one")
+        w1, info1 = one(k, 1, "one")
         wn, info = one(k, n, "run")
         frames = int(info["frames"][1] - info["frames"][0])
         shape = float(info.get("stage_s", {}).get("body_shape") or 0.0)
         runs.append({
-            "wall_s": wn, "wall_1frame_s": w1, "frames": frames, "body_shape_s": shape,
+            "wall_s": wn, "wall_1frame_s": w1, "first_frame_s": info1.get("elapsed_s"), "frames": frames, "body_shape_s": shape,
             "fps_user": (frames - 1) / max(wn - w1, 1e-9),
             "fps_steady": info.get("fps_steady"), "reinitialisations": info.get("reinitialisations"),
         })  # fmt: skip
