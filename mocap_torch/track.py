@@ -42,7 +42,7 @@ from .bookkeeping import (
 from .body import read_shape, write_shape
 from .calibcheck import check_capture, frame_indices
 from .capture import Trc, load_capture
-from .capture.prefetch import can_spawn, process_frames
+from .capture.prefetch import ProcessFrames, can_spawn
 from .config import ConfigError, TrackSettings, register, smoothing, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
@@ -283,18 +283,25 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     # overlay.mp4's views at the processing size, at most half the recorded one (320x240 for 640x480 cameras, as before)
     video_scale = min(0.5 * reduce, float(s.observe.scale))
     writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth, video_scale, float(getattr(o, "checkpoint_s", 0.0)))
-    # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
-    calib_check = None
-    if cfg.check.calibration:
-        ck = cfg.check
-        observer = tracker.observer if person is None else _IndexedObserver(tracker, frame_indices(capture.n_frames, capture.fps, start, int(ck.calibration_frames), 1.0))
-        calib_check = check_capture(
-            capture, observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold),
-            device=device, logger=log, reduce=reduce,
-        ).to_dict()  # fmt: skip
-    t_shape = time.perf_counter()
-    shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce)
-    t_shape = time.perf_counter() - t_shape
+    # the decoding process starts now: its start-up overlaps with the calibration check and the shape fit
+    decoder = ProcessFrames(capture, start, stop, masks=True, reduce=reduce) if decode == "process" else None
+    try:
+        # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
+        calib_check = None
+        if cfg.check.calibration:
+            ck = cfg.check
+            observer = tracker.observer if person is None else _IndexedObserver(tracker, frame_indices(capture.n_frames, capture.fps, start, int(ck.calibration_frames), 1.0))
+            calib_check = check_capture(
+                capture, observer, cams, start=start, count=int(ck.calibration_frames), threshold=float(ck.calibration_threshold),
+                device=device, logger=log, reduce=reduce,
+            ).to_dict()  # fmt: skip
+        t_shape = time.perf_counter()
+        shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce)
+        t_shape = time.perf_counter() - t_shape
+    except BaseException:
+        if decoder is not None:
+            decoder.close()
+        raise
     frames = []
     names = list(capture.camera_names)
     skipped: dict[str, dict[str, int]] = {}  # camera -> reason -> frames
@@ -306,8 +313,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        if decode == "process":
-            stream = (_on(b, device) for b in process_frames(capture, start, stop, masks=True, reduce=reduce))
+        if decoder is not None:
+            stream = (_on(b, device) for b in decoder)
         else:
             stream = capture.frames(start=start, stop=stop, device=device, masks=True, reduce=reduce)
         joints: list = []  # per frame (J, 3), for the checkpoints of trajectory.trc
@@ -347,6 +354,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         raise
     finally:
         bar.close()
+        if decoder is not None:
+            decoder.close()
     if not frames:
         raise RuntimeError("no frame was tracked")
     guard.defer()  # a signal now waits until the results are written

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from mocap_torch.capture import load_capture
-from mocap_torch.capture.prefetch import process_frames
+from mocap_torch.capture.prefetch import ProcessFrames, process_frames
 from mocap_torch.errors import CaptureError
 from mocap_torch.synth import cached_scene
 
@@ -45,3 +45,16 @@ def test_an_error_in_the_child_is_the_same_error(scene, tmp_path):
     (root / "calibration.toml").write_text("not [toml")  # broken after the parent checked it
     with pytest.raises(CaptureError, match="calibration.toml"):
         list(process_frames(cap, 0, 4))
+
+
+def test_started_early_and_closed_unread(scene):
+    """ProcessFrames starts its child at once (so its start-up overlaps other work); closed unread, the child ends."""
+    cap = load_capture(scene)
+    with ProcessFrames(cap, 0, 6) as early:
+        assert early.proc.is_alive()
+        got = [b.index for b in early]
+    assert got == list(range(6)) and not early.proc.is_alive()
+    unread = ProcessFrames(cap, 0, 6)
+    unread.close()
+    unread.close()  # idempotent
+    assert not unread.proc.is_alive()

@@ -31,7 +31,7 @@ import torch
 from ..errors import CaptureError
 from .reader import Capture, FrameBatch
 
-__all__ = ["process_frames", "can_spawn"]
+__all__ = ["process_frames", "ProcessFrames", "can_spawn"]
 
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
 
@@ -88,64 +88,96 @@ def can_spawn() -> bool:
     return not mp.current_process().daemon and mp.get_start_method(allow_none=True) in (None, "spawn", "fork", "forkserver")
 
 
+class ProcessFrames:
+    """``capture.frames(start, stop, masks=masks, reduce=reduce)`` decoded in a child process that starts now.
+
+    Made before other work (a calibration check, a body-shape fit), the
+    child's start-up (a fresh interpreter importing torch: seconds) overlaps
+    with it and the first frames are ready when asked for. Iterate it once;
+    :meth:`close` (or ``with``) ends the child, iterated or not.
+    """
+
+    def __init__(self, capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1):
+        self.capture = capture
+        stop = capture.n_frames if stop is None else min(int(stop), capture.n_frames)
+        reduce = capture._reduce(reduce)
+        V, (w, h) = len(capture.camera_names), capture.image_size
+        w, h = w // reduce, h // reduce
+        want_masks = bool(masks) and capture.has_masks
+        ctx = torch.multiprocessing.get_context("spawn")
+        self.images = torch.empty((slots, V, 3, h, w), dtype=torch.uint8).share_memory_()  # 8-bit: a quarter of the bytes
+        self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
+        self.free, self.ready = ctx.Queue(), ctx.Queue()
+        for k in range(slots):
+            self.free.put(k)
+        self.proc = ctx.Process(
+            target=_child,
+            args=(str(capture.root), (int(start), int(stop)), want_masks, self.images, self.masks, self.free, self.ready, os.getpid(), reduce),
+            daemon=True,
+            name="mocap-decode",
+        )
+        self.proc.start()
+        self._closed = False
+
+    def __enter__(self) -> "ProcessFrames":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[FrameBatch]:
+        try:
+            while True:
+                while True:
+                    try:
+                        msg = self.ready.get(timeout=_POLL_S)
+                        break
+                    except queue.Empty:
+                        if not self.proc.is_alive():
+                            raise CaptureError(Path(self.capture.root), f"the frame decoding process died (exit code {self.proc.exitcode})") from None
+                if msg[0] == "end":
+                    return
+                if msg[0] == "error":
+                    raise msg[1]
+                _, k, index, has_masks, present, dropped = msg
+                batch = FrameBatch(
+                    index,
+                    self.images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
+                    self.masks[k].clone() if has_masks else None,
+                    None if present is None else torch.tensor(present, dtype=torch.bool),
+                    dropped,
+                )
+                self.free.put(k)  # copied out: the child may decode into it again
+                yield batch
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """End the child (it stops at its next frame) and release the queues; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.free.put(None)
+        except Exception:
+            pass
+        self.proc.join(timeout=2.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(timeout=2.0)
+        for q in (self.free, self.ready):
+            q.cancel_join_thread()  # nothing left in them matters
+            q.close()
+
+
 def process_frames(
     capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1
 ) -> Iterator[FrameBatch]:
     """``capture.frames(start, stop, masks=masks, reduce=reduce)`` (CPU float32 frames), decoded in a child process.
 
     The child sends 8-bit frames; the batches hold float32 images in [0, 1],
-    the same values ``Capture.frames`` gives.
+    the same values ``Capture.frames`` gives. The child starts at the first
+    ``next()``; :class:`ProcessFrames` starts it at once.
     """
-    stop = capture.n_frames if stop is None else min(int(stop), capture.n_frames)
-    reduce = capture._reduce(reduce)
-    V, (w, h) = len(capture.camera_names), capture.image_size
-    w, h = w // reduce, h // reduce
-    want_masks = bool(masks) and capture.has_masks
-    ctx = torch.multiprocessing.get_context("spawn")
-    images = torch.empty((slots, V, 3, h, w), dtype=torch.uint8).share_memory_()  # 8-bit: a quarter of the bytes
-    mask_buf = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
-    free, ready = ctx.Queue(), ctx.Queue()
-    for k in range(slots):
-        free.put(k)
-    proc = ctx.Process(
-        target=_child,
-        args=(str(capture.root), (int(start), int(stop)), want_masks, images, mask_buf, free, ready, os.getpid(), reduce),
-        daemon=True,
-        name="mocap-decode",
-    )
-    proc.start()
-    try:
-        while True:
-            while True:
-                try:
-                    msg = ready.get(timeout=_POLL_S)
-                    break
-                except queue.Empty:
-                    if not proc.is_alive():
-                        raise CaptureError(Path(capture.root), f"the frame decoding process died (exit code {proc.exitcode})") from None
-            if msg[0] == "end":
-                return
-            if msg[0] == "error":
-                raise msg[1]
-            _, k, index, has_masks, present, dropped = msg
-            batch = FrameBatch(
-                index,
-                images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
-                mask_buf[k].clone() if has_masks else None,
-                None if present is None else torch.tensor(present, dtype=torch.bool),
-                dropped,
-            )
-            free.put(k)  # copied out: the child may decode into it again
-            yield batch
-    finally:
-        try:
-            free.put(None)
-        except Exception:
-            pass
-        proc.join(timeout=2.0)
-        if proc.is_alive():
-            proc.terminate()
-            proc.join(timeout=2.0)
-        for q in (free, ready):
-            q.cancel_join_thread()  # nothing left in them matters
-            q.close()
+    with ProcessFrames(capture, start, stop, masks, slots, reduce) as frames:
+        yield from frames
