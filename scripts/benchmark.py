@@ -38,6 +38,7 @@ import csv
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -214,7 +215,7 @@ def bench_tracking(args) -> list[dict]:
                 runs = u["runs"]
                 row.update({
                     "user_scene": u["scene"], "fps_user": statistics.median(r["fps_user"] for r in runs),
-                    "fps_user_runs": [r["fps_user"] for r in runs],
+                    "fps_user_runs": [r["fps_user"] for r in runs], "cold_1frame_s": u["cold_1frame_s"], "cold_first_frame_s": u["cold_first_frame_s"],
                     "user_runs": runs,
                 })  # fmt: skip
                 print(
@@ -228,6 +229,7 @@ def bench_tracking(args) -> list[dict]:
                     "(run.json elapsed_s: the search and torch.compile's warm-up from the cache): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
                     flush=True,
                 )
+                print(f"      cold (empty inductor and mocap_torch caches): {u['cold_1frame_s']:.1f} s, of which its frame {u['cold_first_frame_s']:.1f} s", flush=True)
             if row["body_shape_s"]:
                 print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
             print(f"      {total:7.2f} ms per steady frame:", flush=True)
@@ -255,11 +257,11 @@ def _suite_scene(name: str) -> Path:
     return path
 
 
-def _wall(cmd: list[str], log: Path) -> float:
+def _wall(cmd: list[str], log: Path, env: dict | None = None) -> float:
     """Wall time of a whole command (seconds), its output to ``log``; it must succeed."""
     t0 = time.perf_counter()
     with open(log, "w") as fh:
-        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT)
+        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise SystemExit(f"benchmark: {' '.join(cmd)} exited {r.returncode}; see {log}")
@@ -284,16 +286,22 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
     work = Path(args.workdir) / f"user_{scene.name}_{scores}_{diffusion}_{threads}"
     n = args.user_frames
 
-    def one(k: int, nframes: int, tag: str) -> tuple[float, dict]:
+    def one(k: int, nframes: int, tag: str, env: dict | None = None) -> tuple[float, dict]:
         out = work / f"{tag}{k}"
-        wall = _wall([*base, f"capture.frames={nframes}", f"hydra.run.dir={out}"], work / f"{tag}{k}.log")
+        wall = _wall([*base, f"capture.frames={nframes}", f"hydra.run.dir={out}"], work / f"{tag}{k}.log", env)
         info = json.loads((out / "run.json").read_text())
         with open(out / "states.csv") as fh:
             info["reinitialisations"] = sum(int(r["reinitialised"]) for r in csv.DictReader(fh))
         return wall, info
 
     work.mkdir(parents=True, exist_ok=True)
-    one(0, 1, "warm")  # fills the inductor cache for this config
+    # a cold start, as on a fresh machine: empty inductor and mocap_torch caches (the C kernel is built again)
+    cold = work / "cold-caches"
+    shutil.rmtree(cold, ignore_errors=True)
+    cold_env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cold / "inductor"), "MOCAP_TORCH_CACHE": str(cold / "mocap_torch")}
+    cold_s, cold_info = one(0, 1, "cold", cold_env)
+    shutil.rmtree(cold, ignore_errors=True)
+    one(0, 1, "warm")  # fills the usual inductor cache for this config
     runs = []
     for k in range(args.user_runs):
         w1, info1 = one(k, 1, "one")
@@ -305,7 +313,7 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
             "fps_user": (frames - 1) / max(wn - w1, 1e-9),
             "fps_steady": info.get("fps_steady"), "reinitialisations": info.get("reinitialisations"),
         })  # fmt: skip
-    return {"scene": scene.name, "runs": runs}
+    return {"scene": scene.name, "runs": runs, "cold_1frame_s": cold_s, "cold_first_frame_s": cold_info.get("elapsed_s")}
 
 
 def bench_scaling(args) -> list[dict]:
