@@ -284,8 +284,12 @@ class Likelihood(nn.Module):
             caps, valid, part_weight, silhouette, distance, max_distance,
             s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occluders, lookup or s.lookup,
         )  # fmt: skip
-        p = self.P(o.inter, o.area, silhouette_area[:, None]).t() if pixel else None
-        c = self.C(o.distance_sum, o.count).t() if chamfer else None
+        return self._pc(o, silhouette_area)
+
+    def _pc(self, o: Overlap, silhouette_area: torch.Tensor):
+        """P and C ``(P, V)`` of the kernel's sums (None for a sum not computed)."""
+        p = self.P(o.inter, o.area, silhouette_area[:, None]).t() if o.inter is not None else None
+        c = self.C(o.distance_sum, o.count).t() if o.count is not None else None
         return p, c
 
     def _occluders(self, maps: FrameMaps):
@@ -303,15 +307,11 @@ class Likelihood(nn.Module):
             caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
             return self._scores_impl(caps, valid, *args)
         caps, valid = self._project(q, maps.cameras)
-        if self._native_ok(caps, self.settings.lookup):
+        if self._native_ok(caps, self.settings.lookup):  # the C kernel, timed as the compiled stage it replaces
             t = time.perf_counter() if self.profile else 0.0
-            s = self.settings
             pixel, chamfer = "P" in self.selected, "C" in self.selected
-            o = native.lattice_overlap_native(
-                caps, valid, part_weight, maps.silhouette, maps.distance, maps.max_distance,
-                s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, args[-1],
-            )  # fmt: skip
-            out = (self.P(o.inter, o.area, maps.silhouette_area[:, None]).t() if pixel else None, self.C(o.distance_sum, o.count).t() if chamfer else None)
+            o = self._lattice(caps, valid, part_weight, maps.silhouette, maps.distance, maps.max_distance, pixel, chamfer, self.settings.union, args[-1], "nearest")
+            out = self._pc(o, maps.silhouette_area)
             if self.profile:
                 self._tick("scores", t)
             return out
