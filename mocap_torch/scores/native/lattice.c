@@ -48,6 +48,20 @@ static inline void add_cover(const Part *q, const float *x, const float *y, floa
     }
 }
 
+/* cover[b]: how many of the parts ``near`` (their presence summed) hold the tile's points */
+static inline void covers(const Part *parts, const int *near, int n_near, const float *x, const float *y, float margin, float *cover) {
+    for (int b = 0; b < B; ++b) cover[b] = 0.0f;
+    for (int k = 0; k < n_near; ++k) add_cover(&parts[near[k]], x, y, margin, cover);
+}
+
+/* wt[b] = 0 where a known obstacle stands in front of part p's point (0.15 m margin, as the tensor path) */
+static inline void hide_occluded(const Part *p, const float *O, int H, int W, const float *x, const float *y, const float *frac, float *wt) {
+    for (int b = 0; b < B; ++b) {
+        float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
+        wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - 0.15f ? 1.0f : 0.0f);
+    }
+}
+
 /* the points of capsule_lattice() (mocap_torch.render.raster) at one station ``along`` and offset ``across`` */
 static inline void station(const Part *p, float along, float across, float n_along, float across_cell, float *x, float *y, float *area,
                            float *frac) {
@@ -79,7 +93,6 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
     const int64_t VLP = (int64_t)V * L * P, LP = (int64_t)L * P, HW = (int64_t)H * W;
     const int tiles = (P + B - 1) / B;
     const float across_cell = (float)(2.0 / (double)n_across);
-    const float margin_occ = 0.15f;
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 4)
     for (int64_t vt = 0; vt < (int64_t)V * tiles; ++vt) {
         const int v = (int)(vt / tiles), p0 = (int)(vt % tiles) * B;
@@ -138,14 +151,9 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                         float across = -1.0f + (2.0f * (float)ic + 1.0f) / (float)n_across;
                         station(p, along, across, (float)n_along, across_cell, x, y, a, frac);
                         for (int b = 0; b < B; ++b) wt[b] = a[b] * p->w[b];
-                        if (O)
-                            for (int b = 0; b < B; ++b) {
-                                float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
-                                wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - margin_occ ? 1.0f : 0.0f);
-                            }
+                        if (O) hide_occluded(p, O, H, W, x, y, frac, wt);
                         if (n_near) {
-                            for (int b = 0; b < B; ++b) cover[b] = 0.0f;
-                            for (int k = 0; k < n_near; ++k) add_cover(&parts[near[k]], x, y, 0.0f, cover);
+                            covers(parts, near, n_near, x, y, 0.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = wt[b] / (1.0f + cover[b]);
                         }
                         for (int b = 0; b < nb; ++b) {
@@ -161,14 +169,9 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                     for (int side = 0; side < 2; ++side) {
                         station(p, along, side == 0 ? 1.0f : -1.0f, (float)n_outline, 2.0f, x, y, a, frac);
                         for (int b = 0; b < B; ++b) wt[b] = p->w[b];
-                        if (O)
-                            for (int b = 0; b < B; ++b) {
-                                float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
-                                wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - margin_occ ? 1.0f : 0.0f);
-                            }
+                        if (O) hide_occluded(p, O, H, W, x, y, frac, wt);
                         if (n_near) {
-                            for (int b = 0; b < B; ++b) cover[b] = 0.0f;
-                            for (int k = 0; k < n_near; ++k) add_cover(&parts[near[k]], x, y, 1.0f, cover);
+                            covers(parts, near, n_near, x, y, 1.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = cover[b] == 0.0f ? wt[b] : 0.0f;
                         }
                         for (int b = 0; b < nb; ++b) {
