@@ -229,6 +229,7 @@ def bench_tracking(args) -> list[dict]:
                     "(run.json elapsed_s: the search and torch.compile's warm-up from the cache): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
                     flush=True,
                 )
+                print("      overlays (a PNG every 50 frames): " + ", ".join(f"{r['overlays_ms_per_frame']:.1f}" for r in runs) + " ms a frame on average", flush=True)
                 print(f"      cold (empty inductor and mocap_torch caches): {u['cold_1frame_s']:.1f} s, of which its frame {u['cold_first_frame_s']:.1f} s", flush=True)
             if row["body_shape_s"]:
                 print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
@@ -312,6 +313,8 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
             "wall_s": wn, "wall_1frame_s": w1, "first_frame_s": info1.get("elapsed_s"), "frames": frames, "body_shape_s": shape,
             "fps_user": (frames - 1) / max(wn - w1, 1e-9),
             "fps_steady": info.get("fps_steady"), "reinitialisations": info.get("reinitialisations"),
+            "overlays_ms_per_frame": 1e3 * float(info.get("stage_s", {}).get("overlays", 0.0)) / max(frames, 1),
+            "stage_s": info.get("stage_s"),
         })  # fmt: skip
     return {"scene": scene.name, "runs": runs, "cold_1frame_s": cold_s, "cold_first_frame_s": cold_info.get("elapsed_s")}
 
