@@ -7,7 +7,7 @@ object's settings dataclass, with its defaults (stated once, in the class):
 | --- | --- |
 | ``diffusion`` (``adaptive`` or ``static``) | :class:`~mocap_torch.filter.AdaptiveDiffusion`, :class:`~mocap_torch.filter.StaticDiffusion` |
 | ``filter`` | :class:`~mocap_torch.filter.FilterSettings` |
-| ``scores.name``, ``temperatures``, ``likelihood`` | :class:`~mocap_torch.scores.LikelihoodSettings` (``likelihood`` adds ``compile`` and ``profile``, which do not change results) |
+| ``scores.name``, ``temperatures``, ``likelihood`` | :class:`~mocap_torch.scores.LikelihoodSettings` (``likelihood`` adds ``compile``, ``native`` and ``profile``: how it runs, not what it computes) |
 | ``observe`` | :class:`~mocap_torch.observe.ObserveSettings` |
 | ``body`` | :func:`~mocap_torch.body.load_body` (``name``, ``height``) |
 
