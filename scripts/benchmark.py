@@ -232,7 +232,7 @@ def bench_tracking(args) -> list[dict]:
                 print("      overlays (a PNG every 50 frames): " + ", ".join(f"{r['overlays_ms_per_frame']:.1f}" for r in runs) + " ms a frame on average", flush=True)
                 print(f"      cold (empty inductor and mocap_torch caches): {u['cold_1frame_s']:.1f} s, of which its frame {u['cold_first_frame_s']:.1f} s", flush=True)
             if row["body_shape_s"]:
-                print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape=auto)", flush=True)
+                print(f"      {row['body_shape_s']:7.2f} s before tracking: the body shape fit (body.shape; 0 with none or a FILE)", flush=True)
             print(f"      {total:7.2f} ms per steady frame:", flush=True)
             for k, label in STAGES + (("likelihood.fusion", "softmax fusion and the rest of the likelihood call"), ("other", "other (estimate, fit, outputs, Python)")):
                 print(f"      {split[k]:7.2f} ms/frame  {label}", flush=True)
