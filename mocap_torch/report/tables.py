@@ -247,6 +247,34 @@ def _stages(job: Job) -> list[tuple[str, dict]]:
     return ([(before, m["raw"])] if m.get("raw") else []) + [(after, m)]
 
 
+def _scene_mean(per_scene: dict, fn) -> dict:
+    """Per scene, the mean of ``fn(metrics, job)`` over its runs (the scenes where it is known)."""
+    vals = {}
+    for sc, items in per_scene.items():
+        v = [x for x in (fn(m, j) for m, j in items) if x is not None and math.isfinite(x)]
+        if v:
+            vals[sc] = float(np.mean(v))
+    return vals
+
+
+def _joint_mean(name: str):
+    return lambda m, j: ((m.get("joints_cm") or {}).get(name) or {}).get("mean")
+
+
+def _mpjpe(m: dict, j=None):
+    """The mean of all the joints' mean errors, mm."""
+    means = [v.get("mean") for v in (m.get("joints_cm") or {}).values() if isinstance(v, dict) and v.get("mean") is not None]
+    return 10.0 * float(np.mean(means)) if means else None
+
+
+def _avg(d: dict):
+    return float(np.mean(list(d.values()))) if d else None
+
+
+def _fmt(x, digits: int = 1) -> str:
+    return DASH if x is None else f"{x:.{digits}f}"
+
+
 def ablation_table(G: _Groups) -> Part:
     """What each stage after the filter does, over every scene of the jobs (an accuracy suite):
     filter alone, + gradient refinement, + smoothing; per body model, scores and diffusion.
@@ -271,26 +299,9 @@ def ablation_table(G: _Groups) -> Part:
             continue
         for stage in stages:
             per_scene = {sc: cells[fam + (stage,)][sc] for sc in sorted(common)}
-
-            def scene_mean(fn):
-                vals = {}
-                for sc, items in per_scene.items():
-                    v = [fn(m, j) for m, j in items]
-                    v = [x for x in v if x is not None and math.isfinite(x)]
-                    if v:
-                        vals[sc] = float(np.mean(v))
-                return vals
-
-            def joint(name):
-                return lambda m, j: ((m.get("joints_cm") or {}).get(name) or {}).get("mean")
-
-            def mpjpe(m, j):
-                means = [v.get("mean") for v in (m.get("joints_cm") or {}).values() if isinstance(v, dict) and v.get("mean") is not None]
-                return 10.0 * float(np.mean(means)) if means else None
-
-            pel, kne, ank, mp = (scene_mean(f) for f in (joint("Pelvis"), joint("LKnee"), joint("LAnkle"), mpjpe))
-            fps = scene_mean(lambda m, j: j.fps)
-            ref = scene_mean(lambda m, j: j.stage_ms("refine"))
+            pel, kne, ank, mp = (_scene_mean(per_scene, f) for f in (_joint_mean("Pelvis"), _joint_mean("LKnee"), _joint_mean("LAnkle"), _mpjpe))
+            fps = _scene_mean(per_scene, lambda m, j: j.fps)
+            ref = _scene_mean(per_scene, lambda m, j: j.stage_ms("refine"))
             rec, never = [], 0
             for items in per_scene.values():
                 for m, _ in items:
@@ -299,20 +310,14 @@ def ablation_table(G: _Groups) -> Part:
                     rec += [float(x) for x in r if x is not None]
             worst = max(ank, key=ank.get) if ank else None
 
-            def avg(d):
-                return float(np.mean(list(d.values()))) if d else None
-
-            def f(x, digits=1):
-                return DASH if x is None else f"{x:.{digits}f}"
-
             body, scores, diffusion, particles = fam
             dl = dict(DIFFUSIONS).get(diffusion, diffusion)
-            rows.append([body, f"{scores} {dl} {particles}", stage, len(common), f(avg(pel)), f(avg(kne)), f(avg(ank)), f(avg(mp), 0),
+            rows.append([body, f"{scores} {dl} {particles}", stage, len(common), _fmt(_avg(pel)), _fmt(_avg(kne)), _fmt(_avg(ank)), _fmt(_avg(mp), 0),
                          DASH if worst is None else f"{ank[worst]:.1f} ({worst})", DASH if not rec else f"{np.mean(rec):.2f} / {max(rec):.2f}",
-                         never, f(avg(fps)), f(avg(ref), 1) if stage != STAGE_FILTER else DASH])  # fmt: skip
-            csv_rows.append([body, scores, diffusion, particles, stage, len(common), _num(avg(pel)), _num(avg(kne)), _num(avg(ank)), _num(avg(mp)),
+                         never, _fmt(_avg(fps)), _fmt(_avg(ref), 1) if stage != STAGE_FILTER else DASH])  # fmt: skip
+            csv_rows.append([body, scores, diffusion, particles, stage, len(common), _num(_avg(pel)), _num(_avg(kne)), _num(_avg(ank)), _num(_avg(mp)),
                              _num(ank.get(worst) if worst else None), worst or "", _num(float(np.mean(rec)) if rec else None),
-                             _num(max(rec) if rec else None), never, _num(avg(fps)), _num(avg(ref))])  # fmt: skip
+                             _num(max(rec) if rec else None), never, _num(_avg(fps)), _num(_avg(ref))])  # fmt: skip
     if not rows:
         return Part([], [])
     md = ["## Ablation: filter, refinement, smoothing", ""]
