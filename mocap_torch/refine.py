@@ -101,12 +101,18 @@ _COMPILED: dict = {}
 
 
 def _loss_function(compiled: bool):
-    """:func:`_pose_loss`, through ``torch.compile`` (forward and backward) when asked; eager if compiling fails."""
+    """:func:`_pose_loss`, through ``torch.compile`` (forward and backward) when asked; eager if compiling fails.
+
+    Its C++ kernels are compiled single-threaded (``cpp.threads``): compiled for two
+    threads or more, inductor's backward kernels of this objective corrupted the heap
+    (torch 2.13 on CPU: an abort on the first step, ``tests/test_refine.py``). The
+    refinement's candidates are few, so its kernels gain little from threads.
+    """
     if not compiled:
         return _pose_loss
     fn = _COMPILED.get("pose")
     if fn is None:
-        fn = _COMPILED["pose"] = torch.compile(_pose_loss, dynamic=False)
+        fn = _COMPILED["pose"] = torch.compile(_pose_loss, dynamic=False, options={"cpp.threads": 1})
     return fn
 
 

@@ -78,3 +78,21 @@ def test_settings_are_checked():
         RefineSettings(mode="gradient")
     with pytest.raises(ValueError, match="steps"):
         RefineSettings(steps=0)
+
+
+def test_the_compiled_refinement_runs_on_several_threads():
+    """The compiled refinement on two threads gives the eager one's poses, and does not crash.
+
+    Compiled for several threads, inductor's backward kernels of this objective
+    corrupted the heap (torch 2.13 CPU; "corrupted double-linked list" and an abort
+    on the first step): the refinement compiles them single-threaded. In a child process,
+    so that a crash fails this test and not the run.
+    """
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    r = subprocess.run([sys.executable, str(here / "_refine_threads.py"), str(here)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, f"exit {r.returncode}: {r.stderr[-2000:]}"
+    assert r.stdout.strip().endswith("ok")
