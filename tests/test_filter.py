@@ -139,3 +139,52 @@ def test_reinitialises_when_lost(world):
     assert any(flags)
     last = filt.history[-1]
     assert float((body.joints(last[None])[0, 0] - body.joints(truth[9:10])[0, 0]).norm()) < 0.1
+
+
+def _heading_error_deg(body, poses, truth):
+    """Per frame, the angle (degrees) between the estimate's hip line and the truth's, seen from above."""
+    li, ri = body.joint_names.index("LHip"), body.joint_names.index("RHip")
+
+    def angle(q):
+        j = body.joints(q)
+        v = j[:, li, :2] - j[:, ri, :2]
+        return torch.atan2(v[:, 1], v[:, 0])
+
+    d = torch.remainder(angle(poses) - angle(truth) + np.pi, 2 * np.pi) - np.pi
+    return d.abs() * 180 / np.pi
+
+
+@pytest.mark.parametrize("turn_every", [0, 4])
+def test_a_subject_tracked_facing_the_wrong_way_is_turned_around(world, turn_every):
+    """Started facing away from the truth (turned around, the limbs exchanged), the filter turns
+    the subject back by the turned hypothesis (``turn_every``); without it (and without O's walking
+    direction) the silhouettes keep it facing the wrong way."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, scores="PC"), make_diffusion("adaptive", particles=50), 30.0, turn_every=turn_every)
+    filt.reset(body.turned_around(truth[0]))
+    poses = torch.stack([filt.step(m).pose for m in maps[1:16]])
+    err = _heading_error_deg(body, poses, truth[1:16])[-5:]
+    if turn_every:
+        assert err.max() < 45.0, err
+    else:
+        assert err.min() > 90.0, err
+
+
+def test_the_search_offers_the_best_pose_facing_the_other_way(world):
+    """initial_poses: the search's best pose, and the best one facing more than 90 degrees away from it.
+
+    On this walk's first frame the best is the front/back confusion (facing 180 degrees
+    away): the second pose is the one that faces the right way.
+    """
+    from mocap_torch.cameras import floor_bounds
+    from mocap_torch.filter import initial_poses, initialise_pose
+
+    body, cams, truth, maps = world
+    lik = Likelihood(body, scores="PC")
+    poses = initial_poses(body, lik, maps[0], floor_bounds(cams), opposite=True)
+    assert poses.shape == (2, body.D)
+    h = poses[:, body.heading_dof]
+    assert float(torch.cos(h[0] - h[1])) < 0.0
+    one, _ = initialise_pose(body, lik, maps[0], floor_bounds(cams))
+    torch.testing.assert_close(one, poses[0])
+    assert float(_heading_error_deg(body, poses, truth[:1].expand(2, -1)).min()) < 45.0

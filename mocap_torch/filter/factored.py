@@ -33,7 +33,7 @@ from ..scores import FrameMaps, Likelihood
 from .diffusion import lattice
 from .resampling import Weights
 
-__all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS"]
+__all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "initial_poses", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS"]
 
 ESTIMATES = ("mean", "best")
 PREDICTIONS = ("none", "velocity")
@@ -77,6 +77,16 @@ class FilterSettings:
             so far, strictly factored) or ``"whole"`` (with the rest of the limb at
             the angles it had, as ``root_parts`` does for the torso); with
             ``limb_search`` the whole limb always.
+        turn_every: every this many frames (and on the frame of a (re)initialisation, where
+            the search's best pose facing the other way is the second hypothesis) the frame is
+            also filtered from the particles turned around
+            (:meth:`~mocap_torch.body.BodyModel.turned_around`: 180 degrees about the vertical,
+            the limbs exchanged), and the turned set is kept when its estimate explains the
+            frame better by more than ``turn_margin`` (the fused log score, P, C and O, of the
+            estimates as refined). Silhouettes look much alike from the front and the back:
+            a subject found facing the wrong way stayed so for seconds (see the README).
+            0: never (not even at initialisation).
+        turn_margin: see ``turn_every``.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -97,6 +107,8 @@ class FilterSettings:
     root_parts: str = "whole"
     limb_search: int = 64
     limb_parts: str = "own"
+    turn_every: int = 10
+    turn_margin: float = 5.0
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
@@ -117,13 +129,15 @@ class FilterSettings:
         check_choice(self.predict, PREDICTIONS, "predict")
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
-        if not (isinstance(self.limb_search, int) and self.limb_search >= 0):
-            raise ValueError(f"limb_search must be an integer >= 0, got {self.limb_search!r}")
+        for k in ("limb_search", "turn_every"):
+            v = getattr(self, k)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
         for k in ("orientation_lag", "lost_frames", "init_passes"):
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
             check_positive(getattr(self, k), k)
-        for k in ("predict_gain", "lost_fit", "min_silhouette"):
+        for k in ("predict_gain", "lost_fit", "min_silhouette", "turn_margin"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ValueError(f"{k} must be >= 0, got {v!r}")
@@ -175,6 +189,27 @@ def initialise_pose(
     2. Heading and stance: headings all around times a few leg
        configurations, scored with the full likelihood's P and C.
     """
+    pose = initial_poses(body, likelihood, maps, bounds, grid_step, headings, chunk)[0]
+    return pose, _fit(likelihood, pose, maps)
+
+
+@torch.no_grad()
+def initial_poses(
+    body: BodyModel,
+    likelihood: Likelihood,
+    maps: FrameMaps,
+    bounds: tuple[float, float, float, float],
+    grid_step: float = 0.1,
+    headings: int = 24,
+    chunk: int = 8192,
+    opposite: bool = False,
+) -> torch.Tensor:
+    """The search of :func:`initialise_pose`: its best pose, and with ``opposite`` also the best
+    of the candidates facing more than 90 degrees away from it, ``(1 or 2, D)``.
+
+    Silhouettes look much alike from the front and the back, so that the second is
+    often as good: the filter walks both and keeps the one that explains the frame better.
+    """
     dev, dt = maps.silhouette.device, maps.silhouette.dtype
     x0, x1, y0, y1 = bounds
 
@@ -222,8 +257,12 @@ def initialise_pose(
         z = (v - v.mean(0)) / v.std(0).clamp_min(1e-6)
         total = total + z.sum(1)
     best = int(total.argmax())
-    pose = q[best]
-    return pose, _fit(likelihood, pose, maps)
+    if not opposite:
+        return q[best][None]
+    h = q[:, body.heading_dof]
+    away = torch.cos(h - h[best]) < 0.0  # more than 90 degrees from the best's heading
+    other = int(torch.where(away, total, torch.full_like(total, -math.inf)).argmax())
+    return torch.stack([q[best], q[other]])
 
 
 def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
@@ -273,6 +312,7 @@ class FactoredFilter:
         self.history: list[torch.Tensor] = []  # past estimates (D,)
         self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
+        self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
 
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
@@ -307,50 +347,18 @@ class FactoredFilter:
         return base
 
     # ------------------------------------------------------------ one frame
-    @torch.no_grad()
-    def step(self, maps: FrameMaps) -> FrameResult:
-        """Track one frame; returns its estimate."""
+    def _walk(self, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, reinit: bool):
+        """One frame's walk of the factor tree from particles ``q`` (weights ``lw``): ``(q, lw, stages, t_diffusion, t_likelihood)``."""
         cfg = self.settings
-        timings: dict[str, float] = {}
-        seen = int(_seen(maps, cfg.min_silhouette).sum())
-        reinit = False
-        if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
-            t0 = time.perf_counter()
-            pose, _ = initialise_pose(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid)
-            self.reset(pose)
-            self.history.clear()
-            self._low_fit = 0
-            reinit = True
-            timings["init"] = time.perf_counter() - t0
-
-        q, lw = self.particles, self.log_w
-        if cfg.predict == "velocity" and len(self.history) >= 2:
-            # every degree of freedom moves on by the estimate's last change
-            # (damped): limbs keep swinging through the moment they cross
-            v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
-            v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
-            q = self.body.clamp(q + v)
-        disp = self.displacement()
-        flipped = False
-        if disp is not None and "O" in self.likelihood.selected and self.history:
-            # the pseudo-observation's premise: people walk forwards. Facing away
-            # from a clear displacement means a front/back confusion: turn around.
-            speed = float(disp.norm()) * self.fps / cfg.orientation_lag
-            if speed > cfg.turn_speed:
-                h = self.history[-1][self.body.heading_dof]
-                travel = torch.atan2(disp[1], disp[0])
-                off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
-                if abs(float(off)) > math.radians(120):
-                    q = self.body.turned_around(q)
-                    flipped = True
         t_diff = t_lik = 0.0
+        stages: list = []
         # after a (re)initialisation the first frame is walked several times: the
         # search found the torso and a stance, these passes fit the limbs,
         # with wide steps first, narrowing to the usual one-frame step
         passes = cfg.init_passes if reinit else 1
         for k in range(passes):
             step = self.step_size * float(passes - k)
-            self.stages = []
+            stages = []
             for i, factor in enumerate(self.body.factors):
                 for j, dofs in enumerate(self.diffusion.stages(factor.dofs)):
                     t0 = time.perf_counter()
@@ -365,31 +373,106 @@ class FactoredFilter:
                             q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search)])
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
-                    self.stages.append((i, q, lw))
+                    stages.append((i, q, lw))
                     t_diff += t1 - t0
                     t_lik += time.perf_counter() - t1
-        self.particles, self.log_w = q, lw
-        w = Weights(lw)
-        wn = w.normalised
-        if cfg.estimate == "best":
-            pose = q[int(lw.argmax())].clone()
-        else:
-            pose = (wn[:, None] * q).sum(0)
-            h = self.body.heading_dof
-            pose[h] = _circular_mean(q[:, h], wn)
-            # keep the heading continuous with the particles (no wrap jump)
-            pose[h] = pose[h] + 2 * math.pi * torch.round((q[int(lw.argmax()), h] - pose[h]) / (2 * math.pi))
-        pose = self.body.clamp(pose)
-        r = cfg.refinement
-        if r.mode != "none":
+        return q, lw, stages, t_diff, t_lik
+
+    def _estimate(self, q: torch.Tensor, lw: torch.Tensor) -> torch.Tensor:
+        """The frame's estimate from the final particles: their weighted mean (circular heading) or the best."""
+        if self.settings.estimate == "best":
+            return self.body.clamp(q[int(lw.argmax())].clone())
+        wn = Weights(lw).normalised
+        pose = (wn[:, None] * q).sum(0)
+        h = self.body.heading_dof
+        pose[h] = _circular_mean(q[:, h], wn)
+        # keep the heading continuous with the particles (no wrap jump)
+        pose[h] = pose[h] + 2 * math.pi * torch.round((q[int(lw.argmax()), h] - pose[h]) / (2 * math.pi))
+        return self.body.clamp(pose)
+
+    def _refine(self, pose: torch.Tensor, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, judge: bool):
+        """The estimate refined (``filter.refine``), the particles moved with it, and (when refined or
+        ``judge``) its objective: ``(pose, q, objective or None)``."""
+        r = self.settings.refinement
+        if r.mode == "none":
+            if not judge:
+                return pose, q, None
+            with torch.no_grad():
+                return pose, q, float(self.likelihood.objective(pose[None], maps, displacement=disp)[0])
+        cands = pose[None] if r.mode == "estimate" else torch.cat([pose[None], q[torch.topk(lw, min(r.k, lw.numel())).indices]])
+        prev = self.history[-1] if self.history else None
+        refined, obj = refine_poses(self.likelihood, cands, maps, self.step_size, r, previous=prev, displacement=disp)
+        i = int(obj.argmin())
+        best = refined[i]
+        return best, self.body.clamp(q + (best - pose)), float(obj[i])  # the particles follow the estimate
+
+    @torch.no_grad()
+    def step(self, maps: FrameMaps) -> FrameResult:
+        """Track one frame; returns its estimate."""
+        cfg = self.settings
+        timings: dict[str, float] = {}
+        seen = int(_seen(maps, cfg.min_silhouette).sum())
+        reinit = False
+        starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
+        if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
-            cands = pose[None] if r.mode == "estimate" else torch.cat([pose[None], q[torch.topk(lw, min(r.k, lw.numel())).indices]])
-            prev = self.history[-1] if self.history else None
-            refined, obj = refine_poses(self.likelihood, cands, maps, self.step_size, r, previous=prev, displacement=disp)
-            best = refined[int(obj.argmin())]
-            self.particles = self.body.clamp(self.particles + (best - pose))  # the particles follow the estimate
-            pose = best
-            timings["refine"] = time.perf_counter() - t0
+            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, opposite=cfg.turn_every > 0)
+            starts = []
+            for p in poses:
+                self.reset(p)
+                starts.append((self.particles, self.log_w, False))
+            self.history.clear()
+            self._low_fit = 0
+            self._since_turn = 0
+            reinit = True
+            timings["init"] = time.perf_counter() - t0
+
+        flipped = False
+        disp = self.displacement()
+        if starts is None:
+            q, lw = self.particles, self.log_w
+            if cfg.predict == "velocity" and len(self.history) >= 2:
+                # every degree of freedom moves on by the estimate's last change
+                # (damped): limbs keep swinging through the moment they cross
+                v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
+                v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
+                q = self.body.clamp(q + v)
+            away = False
+            if disp is not None and "O" in self.likelihood.selected and self.history:
+                # the pseudo-observation's premise: people walk forwards. Facing away
+                # from a clear displacement means a front/back confusion: turn around
+                # (with turn_every, the turned particles are a hypothesis tested now).
+                speed = float(disp.norm()) * self.fps / cfg.orientation_lag
+                if speed > cfg.turn_speed:
+                    h = self.history[-1][self.body.heading_dof]
+                    travel = torch.atan2(disp[1], disp[0])
+                    off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
+                    away = abs(float(off)) > math.radians(120)
+            self._since_turn += 1
+            if cfg.turn_every and (away or self._since_turn >= cfg.turn_every):
+                starts = [(q, lw, False), (self.body.turned_around(q), lw, True)]
+                self._since_turn = 0
+            elif away:
+                q, flipped = self.body.turned_around(q), True
+            if starts is None:
+                starts = [(q, lw, False)]
+        t_diff = t_lik = t_ref = 0.0
+        best = None
+        for k, (q0, lw0, turned) in enumerate(starts):
+            q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, reinit)
+            t0 = time.perf_counter()
+            pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
+            t_ref += time.perf_counter() - t0
+            t_diff, t_lik = t_diff + td, t_lik + tl
+            # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
+            margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
+            if best is None or obj < best[0] - margin:
+                best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned)
+        _, pose, q, lw, self.stages, turned = best
+        flipped = flipped or turned
+        self.particles, self.log_w = q, lw
+        if cfg.refinement.mode != "none":
+            timings["refine"] = t_ref
         fit = _fit(self.likelihood, pose, maps)
         self._low_fit = self._low_fit + 1 if (fit < cfg.lost_fit and seen >= 2) else 0
         self.history.append(pose)
@@ -397,5 +480,5 @@ class FactoredFilter:
             self.history.pop(0)
         timings.update(diffusion=t_diff, likelihood=t_lik)
         return FrameResult(
-            pose=pose, fit=fit, ess=w.ess, reinitialised=reinit, turned=flipped, seen=seen, timings=timings
+            pose=pose, fit=fit, ess=Weights(lw).ess, reinitialised=reinit, turned=flipped, seen=seen, timings=timings
         )
