@@ -171,20 +171,21 @@ def test_a_subject_tracked_facing_the_wrong_way_is_turned_around(world, turn_eve
 
 
 def test_the_search_offers_the_best_pose_facing_the_other_way(world):
-    """initial_poses: the search's best pose, and the best one facing more than 90 degrees away from it.
+    """initial_poses: the search's best pose, and the best ones a quarter, a half and three quarters of a turn from it.
 
     On this walk's first frame the best is the front/back confusion (facing 180 degrees
-    away): the second pose is the one that faces the right way.
+    away): one of the others faces the right way.
     """
     from mocap_torch.cameras import floor_bounds
     from mocap_torch.filter import initial_poses, initialise_pose
 
     body, cams, truth, maps = world
     lik = Likelihood(body, scores="PC")
-    poses = initial_poses(body, lik, maps[0], floor_bounds(cams), opposite=True)
-    assert poses.shape == (2, body.D)
+    poses = initial_poses(body, lik, maps[0], floor_bounds(cams), turns=True)
+    assert poses.shape == (4, body.D)
     h = poses[:, body.heading_dof]
-    assert float(torch.cos(h[0] - h[1])) < 0.0
+    turns = h[1:] - h[0] - torch.tensor([0.5, 1.0, -0.5]) * np.pi  # each within 45 degrees of its turn
+    assert bool((torch.cos(turns) > np.cos(np.pi / 4) - 1e-4).all()), turns
     one, _ = initialise_pose(body, lik, maps[0], floor_bounds(cams))
     torch.testing.assert_close(one, poses[0])
-    assert float(_heading_error_deg(body, poses, truth[:1].expand(2, -1)).min()) < 45.0
+    assert float(_heading_error_deg(body, poses, truth[:1].expand(4, -1)).min()) < 45.0

@@ -77,15 +77,17 @@ class FilterSettings:
             so far, strictly factored) or ``"whole"`` (with the rest of the limb at
             the angles it had, as ``root_parts`` does for the torso); with
             ``limb_search`` the whole limb always.
-        turn_every: every this many frames (and on the frame of a (re)initialisation, where
-            the search's best pose facing the other way is the second hypothesis) the frame is
-            also filtered from the particles turned around
-            (:meth:`~mocap_torch.body.BodyModel.turned_around`: 180 degrees about the vertical,
-            the limbs exchanged), and the turned set is kept when its estimate explains the
-            frame better by more than ``turn_margin`` (the fused log score, P, C and O, of the
-            estimates as refined). Silhouettes look much alike from the front and the back:
-            a subject found facing the wrong way stayed so for seconds (see the README).
-            0: never (not even at initialisation).
+        turn_every: every this many frames while the subject moves (faster than ``turn_speed``,
+            with O; always without O), and whenever O's rule above fires, the frame is also
+            filtered from the particles turned around (:meth:`~mocap_torch.body.BodyModel.turned_around`:
+            180 degrees about the vertical, the limbs exchanged), and the turned set is kept when
+            its estimate explains the frame better by more than ``turn_margin`` (the fused log
+            score, P, C and O, of the estimates as refined). On the frame of a (re)initialisation
+            the search's best poses facing a quarter turn left, a half turn and a quarter turn
+            right of its best are walked too, and the best of the four kept
+            (:func:`initial_poses`). Silhouettes look much alike from the front and the back: a
+            subject found facing the wrong way stayed so for seconds (see the README).
+            0: never, and one hypothesis at initialisation.
         turn_margin: see ``turn_every``.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
@@ -202,13 +204,15 @@ def initial_poses(
     grid_step: float = 0.1,
     headings: int = 24,
     chunk: int = 8192,
-    opposite: bool = False,
+    turns: bool = False,
 ) -> torch.Tensor:
-    """The search of :func:`initialise_pose`: its best pose, and with ``opposite`` also the best
-    of the candidates facing more than 90 degrees away from it, ``(1 or 2, D)``.
+    """The search of :func:`initialise_pose`: its best pose, and with ``turns`` also the best
+    of the candidates facing a quarter turn left, a half turn and a quarter turn right of it
+    (each within 45 degrees), ``(1 or 4, D)``, best first.
 
-    Silhouettes look much alike from the front and the back, so that the second is
-    often as good: the filter walks both and keeps the one that explains the frame better.
+    Silhouettes look much alike from the front and the back, and a subject seen
+    from the side by few cameras much alike facing either way across: the
+    filter walks each of these and keeps the one that explains the frame best.
     """
     dev, dt = maps.silhouette.device, maps.silhouette.dtype
     x0, x1, y0, y1 = bounds
@@ -257,12 +261,14 @@ def initial_poses(
         z = (v - v.mean(0)) / v.std(0).clamp_min(1e-6)
         total = total + z.sum(1)
     best = int(total.argmax())
-    if not opposite:
+    if not turns:
         return q[best][None]
     h = q[:, body.heading_dof]
-    away = torch.cos(h - h[best]) < 0.0  # more than 90 degrees from the best's heading
-    other = int(torch.where(away, total, torch.full_like(total, -math.inf)).argmax())
-    return torch.stack([q[best], q[other]])
+    picks = [best]
+    for turn in (0.5 * math.pi, math.pi, -0.5 * math.pi):
+        near = torch.cos(h - h[best] - turn) > math.cos(math.pi / 4) - 1e-6  # within 45 degrees of that turn
+        picks.append(int(torch.where(near, total, torch.full_like(total, -math.inf)).argmax()))
+    return q[picks]
 
 
 def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
@@ -416,7 +422,7 @@ class FactoredFilter:
         starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
         if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
-            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, opposite=cfg.turn_every > 0)
+            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.turn_every > 0)
             starts = []
             for p in poses:
                 self.reset(p)
@@ -437,19 +443,21 @@ class FactoredFilter:
                 v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
                 v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
                 q = self.body.clamp(q + v)
-            away = False
+            away = moving = False
             if disp is not None and "O" in self.likelihood.selected and self.history:
                 # the pseudo-observation's premise: people walk forwards. Facing away
                 # from a clear displacement means a front/back confusion: turn around
                 # (with turn_every, the turned particles are a hypothesis tested now).
-                speed = float(disp.norm()) * self.fps / cfg.orientation_lag
-                if speed > cfg.turn_speed:
+                moving = float(disp.norm()) * self.fps / cfg.orientation_lag > cfg.turn_speed
+                if moving:
                     h = self.history[-1][self.body.heading_dof]
                     travel = torch.atan2(disp[1], disp[0])
                     off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
                     away = abs(float(off)) > math.radians(120)
             self._since_turn += 1
-            if cfg.turn_every and (away or self._since_turn >= cfg.turn_every):
+            # the periodic test only while the subject moves (with O): standing, the front and the back are alike
+            periodic = self._since_turn >= cfg.turn_every and (moving or "O" not in self.likelihood.selected)
+            if cfg.turn_every and (away or periodic):
                 starts = [(q, lw, False), (self.body.turned_around(q), lw, True)]
                 self._since_turn = 0
             elif away:
