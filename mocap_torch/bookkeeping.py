@@ -119,8 +119,7 @@ _LATER_KEYS = {
     ("observe", "max_side"): 640, ("capture", "reduce"): True, ("likelihood", "p_form"): "paper",
     ("filter", "refine"): "none", ("filter", "limb_search"): 0, ("body", "shape"): "none",
     ("observe", "silhouette"): "auto", ("observe", "person_band"): 0,  # auto: the masks, else the plates, as before the person model
-    ("filter", "turn_check"): False,  # the front/back test of the refined estimate
-    ("filter", "turn_every"): 0,  # the turned hypothesis (front/back), at initialisation and every 10 frames
+    ("filter", "init_turns"): False, ("filter", "turn_every"): 0,  # front/back hypotheses: at initialisation, while moving
     ("likelihood", "native"): False,  # the C kernel: the same sums to float32 rounding, but a run's particles then drift apart
     ("likelihood", "keypoint_sigma"): 0.05, ("likelihood", "keypoint_mirror"): True, ("temperatures", "K"): 0.5,  # K off: they mean nothing
 }  # fmt: skip
@@ -129,7 +128,6 @@ _DEPENDENT = {
     ("filter", "refine"): ("refine_steps", "refine_step_size", "refine_k", "refine_prior", "refine_blur"),
     ("filter", "limb_search"): ("limb_parts",),
     ("filter", "turn_every"): ("turn_margin",),
-    ("filter", "turn_check"): ("turn_margin",),
     ("body", "shape"): ("shape_seconds", "shape_frames"),
 }
 

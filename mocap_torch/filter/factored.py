@@ -77,17 +77,19 @@ class FilterSettings:
             so far, strictly factored) or ``"whole"`` (with the rest of the limb at
             the angles it had, as ``root_parts`` does for the torso); with
             ``limb_search`` the whole limb always.
+        init_turns: on the frame of a (re)initialisation, the search's best poses facing a
+            quarter turn left, a half turn and a quarter turn right of its best are walked and
+            refined too, and the best of the four kept (:func:`initial_poses`). Silhouettes look
+            much alike from the front and the back: a subject found facing the wrong way stayed
+            so for seconds (see the README).
         turn_every: every this many frames while the subject moves (faster than ``turn_speed``,
             with O; always without O), and whenever O's rule above fires, the frame is also
             filtered from the particles turned around (:meth:`~mocap_torch.body.BodyModel.turned_around`:
             180 degrees about the vertical, the limbs exchanged), and the turned set is kept when
             its estimate explains the frame better by more than ``turn_margin`` (the fused log
-            score, P, C and O, of the estimates as refined). On the frame of a (re)initialisation
-            the search's best poses facing a quarter turn left, a half turn and a quarter turn
-            right of its best are walked too, and the best of the four kept
-            (:func:`initial_poses`). Silhouettes look much alike from the front and the back: a
-            subject found facing the wrong way stayed so for seconds (see the README).
-            0: never, and one hypothesis at initialisation.
+            score, P, C and O, of the estimates as refined). 0 (the default): never, and O's rule
+            turns outright. On the accuracy suite it lowered the errors, but on the wide side
+            steps it raised them, with or without a turn taken (see the README).
         turn_margin: see ``turn_every``.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
@@ -109,7 +111,8 @@ class FilterSettings:
     root_parts: str = "whole"
     limb_search: int = 64
     limb_parts: str = "own"
-    turn_every: int = 10
+    init_turns: bool = True
+    turn_every: int = 0
     turn_margin: float = 5.0
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
@@ -422,7 +425,7 @@ class FactoredFilter:
         starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
         if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
-            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.turn_every > 0)
+            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
             starts = []
             for p in poses:
                 self.reset(p)
