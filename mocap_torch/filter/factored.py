@@ -82,14 +82,14 @@ class FilterSettings:
             refined too, and the best of the four kept (:func:`initial_poses`). Silhouettes look
             much alike from the front and the back: a subject found facing the wrong way stayed
             so for seconds (see the README).
-        turn_every: every this many frames while the subject moves (faster than ``turn_speed``,
-            with O; always without O), and whenever O's rule above fires, the frame is also
+        turn_every: every this many frames while the subject moves forwards or backwards
+            (faster than ``turn_speed``, within 45 degrees of its front-back axis, with O; always
+            without O), and whenever O's rule above fires, the frame is also
             filtered from the particles turned around (:meth:`~mocap_torch.body.BodyModel.turned_around`:
             180 degrees about the vertical, the limbs exchanged), and the turned set is kept when
             its estimate explains the frame better by more than ``turn_margin`` (the fused log
-            score, P, C and O, of the estimates as refined). 0 (the default): never, and O's rule
-            turns outright. On the accuracy suite it lowered the errors, but on the wide side
-            steps it raised them, with or without a turn taken (see the README).
+            score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
+            outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every``.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
@@ -112,7 +112,7 @@ class FilterSettings:
     limb_search: int = 64
     limb_parts: str = "own"
     init_turns: bool = True
-    turn_every: int = 0
+    turn_every: int = 10
     turn_margin: float = 5.0
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
@@ -451,14 +451,16 @@ class FactoredFilter:
                 # the pseudo-observation's premise: people walk forwards. Facing away
                 # from a clear displacement means a front/back confusion: turn around
                 # (with turn_every, the turned particles are a hypothesis tested now).
-                moving = float(disp.norm()) * self.fps / cfg.orientation_lag > cfg.turn_speed
-                if moving:
+                if float(disp.norm()) * self.fps / cfg.orientation_lag > cfg.turn_speed:
                     h = self.history[-1][self.body.heading_dof]
                     travel = torch.atan2(disp[1], disp[0])
                     off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
                     away = abs(float(off)) > math.radians(120)
+                    # moving along the body's front-back axis: then O tells the front from the back
+                    moving = abs(math.cos(float(off))) > math.cos(math.pi / 4)
             self._since_turn += 1
-            # the periodic test only while the subject moves (with O): standing, the front and the back are alike
+            # the periodic test only while the subject moves forwards or backwards (with O): standing
+            # or stepping sideways, O scores both headings alike and the silhouettes decide alone
             periodic = self._since_turn >= cfg.turn_every and (moving or "O" not in self.likelihood.selected)
             if cfg.turn_every and (away or periodic):
                 starts = [(q, lw, False), (self.body.turned_around(q), lw, True)]
