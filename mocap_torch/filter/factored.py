@@ -6,7 +6,10 @@ degrees of freedom (static or adaptive diffusion), clamps every particle into
 the joint limits and weights the particles with the partial-body likelihood:
 the parts placed so far plus this factor's (O only for the torso). The
 frame's estimate comes from the final particles: their weighted mean or the
-best one.
+best one, then refined by gradient steps. Because silhouettes look much alike
+from the front and the back, a frame may be filtered from more than one
+hypothesis, the search's headings at a (re)initialisation and the particles
+turned around while walking, and the best refined estimate kept.
 
 The model side (body, likelihood) is kept apart from this algorithm: the
 filter calls ``likelihood(q, maps, parts=..., displacement=...,
