@@ -50,8 +50,6 @@ from mocap_torch.refine import refine_poses  # noqa: E402
 from mocap_torch.track import plan  # noqa: E402
 from mocap_torch.tracker import Tracker  # noqa: E402
 
-REDUCE = 1
-
 
 def fit_to_joints(body, q0: torch.Tensor, target: torch.Tensor, idx: list[int], steps: int = 300) -> torch.Tensor:
     """Poses ``(F, D)`` whose joints ``idx`` are nearest ``target (F, J, 3)``, from ``q0``, within the joint limits."""
@@ -83,11 +81,10 @@ def main(argv=None) -> int:
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = compose(config_name="track", overrides=overrides)
     capture = load_capture(cfg.capture.path)
-    global REDUCE
-    settings, REDUCE = plan(cfg, validate(cfg), capture)  # the run's processing sizes, its frames decoded as it decodes them
+    settings, reduce = plan(cfg, validate(cfg), capture)  # the run's processing sizes, its frames decoded as it decodes them
     tracker = Tracker.build(
-        settings, capture.cameras(reduce=REDUCE), capture.fps, height=capture.scene.subject_height,
-        background=capture.background(reduce=REDUCE), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
+        settings, capture.cameras(reduce=reduce), capture.fps, height=capture.scene.subject_height,
+        background=capture.background(reduce=reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
     )  # fmt: skip
     if (args.run / "body_shape.json").is_file():
         tracker.body.set_shape(read_shape(args.run / "body_shape.json", tracker.body))
@@ -103,35 +100,39 @@ def main(argv=None) -> int:
     by_frame = {int(r["frame"]): r for r in rows}
     est = torch.tensor([[float(by_frame[f][n]) for n in dof_names] for f in frames], dtype=body.dtype)
     tgt = torch.tensor(truth.xyz[frames][:, tcol], dtype=body.dtype)
-    if args.true_shape:
+    err = lambda q, k: 100 * (body.joints(q[k : k + 1])[0, idx] - tgt[k]).norm(dim=-1)  # noqa: E731
+    q_ik = fit_to_joints(body, est, tgt, idx)
+    est_shape = true_shape = None
+    if args.true_shape:  # the truth pose fitted, and later scored, with the true segment lengths
         from mocap_torch.synth.retarget import segment_lengths
 
         true = segment_lengths(list(truth.names), truth.xyz)
         true["trunk"] = true.get("pelvis_to_neck", true.get("trunk"))
         est_shape, model = dict(body.shape), body.segment_lengths()
-        factors = {k: est_shape[k] * true[k] / model[k] for k in model if k in true and k in est_shape}
-        print("true shape factors:", {k: round(v, 3) for k, v in factors.items()})
-    q_ik = fit_to_joints(body, est, tgt, idx)
-    err = lambda q, k: 100 * (body.joints(q[k : k + 1])[0, idx] - tgt[k]).norm(dim=-1)  # noqa: E731
+        true_shape = {**est_shape, **{k: est_shape[k] * true[k] / model[k] for k in model if k in true and k in est_shape}}
+        print("true shape factors:", {k: round(v, 3) for k, v in true_shape.items()})
+        body.set_shape(true_shape)
+        q_ik = fit_to_joints(body, q_ik, tgt, idx)
+    with torch.no_grad():
+        floor = [float(err(q_ik, k).mean()) for k in range(len(frames))]
+    if est_shape is not None:
+        body.set_shape(est_shape)
     print(f"{'frame':>5} {'ik cm':>6} {'est cm':>6} {'est LAnk':>8} {'flip':>5} {'turn':>7} {'d score':>8} {'d P':>7} {'d C':>7}")
     li, ri = names.index("LHip"), names.index("RHip")
 
     def hip_angle(j):
         v = j[li, :2] - j[ri, :2]
         return float(torch.atan2(v[1], v[0]))
+
     out = []
     for k, f in enumerate(frames):
-        batch = next(iter(capture.frames(start=f, stop=f + 1, masks=True, reduce=REDUCE)))
+        batch = next(iter(capture.frames(start=f, stop=f + 1, masks=True, reduce=reduce)))
         maps = tracker.maps(batch.images, batch.masks, batch.present, f)
         q2 = torch.stack([q_ik[k], est[k]])
         with torch.no_grad():
             s = lik.scores(q2, maps, use_orientation=False)
-            if args.true_shape:  # the estimate with the run's body, the truth with the true one
-                body.set_shape({**est_shape, **factors})
-                if k == 0 or not hasattr(main, "_q_true"):
-                    with torch.enable_grad():
-                        main._q_true = fit_to_joints(body, q_ik, tgt, idx)
-                q2 = torch.stack([main._q_true[k], est[k]])
+            if true_shape is not None:  # the estimate with the run's body, the truth with the true one
+                body.set_shape(true_shape)
                 st = lik.scores(q2, maps, use_orientation=False)
                 s = {n: torch.stack([st[n][0], s[n][1]]) for n in s}
                 body.set_shape(est_shape)
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
         dP = float((s["P"][0] - s["P"][1]).sum() / T["P"]) if "P" in s else float("nan")
         dC = float((s["C"][0] - s["C"][1]).sum() / T["C"]) if "C" in s else float("nan")
         d = sum(float((v[0] - v[1]).sum()) / T[n] for n, v in s.items())  # the fused log weight's difference
-        e_ik, e_est = err(main._q_true if args.true_shape else q_ik, k), err(est, k)
+        e_est = err(est, k)
         la = names.index("LAnkle")
         je = body.joints(est[k : k + 1])[0, idx]
         flip = abs((hip_angle(je) - hip_angle(tgt[k]) + np.pi) % (2 * np.pi) - np.pi) * 180 / np.pi
@@ -147,8 +148,8 @@ def main(argv=None) -> int:
         r = tracker.filter.settings.refinement
         _, obj = refine_poses(lik, cands, maps, tracker.filter.step_size, r)
         turn = float(obj[0] - obj[1])
-        out.append((float(e_ik.mean()), float(e_est.mean()), d, float(e_est[la])))
-        print(f"{f:5d} {float(e_ik.mean()):6.1f} {float(e_est.mean()):6.1f} {float(e_est[la]):8.1f} {flip:5.0f} {turn:7.2f} {d:8.2f} {dP:7.2f} {dC:7.2f}")
+        out.append((floor[k], float(e_est.mean()), d, float(e_est[la])))
+        print(f"{f:5d} {floor[k]:6.1f} {float(e_est.mean()):6.1f} {float(e_est[la]):8.1f} {flip:5.0f} {turn:7.2f} {d:8.2f} {dP:7.2f} {dC:7.2f}")
     a = np.array(out)
     bad = a[:, 1] > 10
     if bad.any():
