@@ -28,7 +28,8 @@ rig:               # four cameras in the upper corners
   height: 2.4
   inset: 0.25
   target: [3.5, 3.0, 0.5]
-  fx: [505.0, 555.0]        # at 640x480; other sizes scale the camera matrix
+  fx: [505.0, 555.0]        # at 640x480; other 4:3 sizes scale the camera matrix, other aspects
+                            #   (portrait, 16:9) keep square pixels with the short side as 480
   principal_offset: 6.0
   k1: [-0.1, -0.05]
   k2: [0.0, 0.02]
@@ -86,6 +87,14 @@ render:
   flicker: 0.03
   noise: 2.0        # sensor noise, 8-bit levels, shared by R, G, B
   chroma_noise: 0.0 # per-channel noise on top
+
+bystander:         # a second person standing in the room: in the frames, not in the plates, masks or ground truth
+  position: null   # [x, y] metres; null: nobody
+  yaw: null        # degrees about +z; null: facing the room's centre
+  height: 1.70
+  girth: 1.05
+  shirt: [70.0, 120.0, 80.0]
+  trousers: [80.0, 70.0, 60.0]
 
 occlusion:         # how scene.toml's occlusion intervals are found
   min_frames: 5

@@ -325,3 +325,40 @@ def test_walk_bone_factors_keep_the_height():
     assert (b.thigh / b.shin) / (a.thigh / a.shin) == pytest.approx(1.1)
     assert (b.forearm / b.upper_arm) / (a.forearm / a.upper_arm) == pytest.approx(0.9)
     assert Skeleton.from_body(BodyConfig(height=1.6, thigh_scale=1.0)) == a
+
+
+def test_a_bystander_is_in_the_frames_only(tmp_path):
+    """A bystander is drawn in the frames (hiding the subject where in front), but not in the
+    plates, the true masks or the ground truth; a scene without one is as before."""
+    cfg = dict(preset="open", frames=2, width=160, height=120, masks=True, seed=1)
+    plain = load_capture(generate(cfg, tmp_path / "plain"))
+    by = load_capture(generate(dict(cfg, **{"bystander.position": [5.8, 4.9]}), tmp_path / "by"))
+    assert torch.equal(by.background(), plain.background())
+    img_p, m_p = plain.frame(1), plain.mask(1)[:, 0].numpy() > 0
+    img_b, m_b = by.frame(1), by.mask(1)[:, 0].numpy() > 0
+    assert np.array_equal(by.ground_truth.xyz, plain.ground_truth.xyz)
+    changed = ((img_b - img_p).abs().amax(1) > 0.08).numpy()  # (V, H, W)
+    assert changed.sum() > 100  # the bystander, somewhere in the views
+    # where they stand in front of the subject, the subject's mask loses those pixels; nowhere does it gain
+    assert not (m_b & ~m_p).any()
+    assert (changed & ~m_p).sum() > 0.9 * changed.sum()  # mostly where the subject is not
+    # facing the room's centre from the back corner: the nearest camera (cam3) sees them largest
+    assert changed.reshape(4, -1).sum(1).argmax() == 2
+    with pytest.raises(ValueError, match=r"bystander.position must be \[x, y\]"):
+        build_scene(preset="open", frames=1, **{"bystander.position": [1.0]})
+
+
+def test_a_portrait_rig_has_square_pixels():
+    """Another aspect than 4:3 (a portrait 1088x1920) keeps square pixels, with the short side
+    taking the reference's 480 px; 4:3 sizes scale as they did."""
+    cams = build_scene(preset="open", frames=1, width=1088, height=1920).cameras
+    ref = build_scene(preset="open", frames=1).cameras
+    K, K0 = cams.K.numpy(), ref.K.numpy()
+    s = 1088 / 480
+    assert np.allclose(K[:, 0, 0], K0[:, 0, 0] * s, rtol=1e-6) and np.allclose(K[:, 1, 1], K0[:, 1, 1] * s, rtol=1e-6)
+    assert np.allclose(K[:, 0, 2] - 543.5, (K0[:, 0, 2] - 319.5) * s, atol=1e-3)
+    assert np.allclose(K[:, 1, 2] - 959.5, (K0[:, 1, 2] - 239.5) * s, atol=1e-3)
+    uv, depth = cams.project(torch.tensor([3.5, 3.0, 0.9], dtype=torch.float64))
+    assert (depth > 3).all() and (np.abs(uv.numpy() - [544, 960]) < [250, 300]).all()
+    K2 = build_scene(preset="open", frames=1, width=320, height=240).cameras.K.numpy()
+    assert np.allclose(K2[:, 0, 0], K0[:, 0, 0] / 2, rtol=1e-6)

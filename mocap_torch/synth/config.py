@@ -17,6 +17,7 @@ __all__ = [
     "WalkConfig",
     "MotionConfig",
     "ObstacleConfig",
+    "BystanderConfig",
     "RenderConfig",
     "OcclusionConfig",
     "SynthConfig",
@@ -157,6 +158,24 @@ class ObstacleConfig:
 
 
 @dataclass
+class BystanderConfig:
+    """A second person who stands in the room while the subject moves: drawn in the frames (in
+    front of or behind the subject and the furniture), absent from the plates, the true masks
+    and the ground truth, as a bystander in a real recording is. ``position`` None: nobody.
+
+    They stand (the procedural walker's standing pose, their own height and girth), facing
+    ``yaw`` degrees about +z (None: the room's centre).
+    """
+
+    position: Optional[List[float]] = None  # [x, y] metres on the floor; None: no bystander
+    yaw: Optional[float] = None
+    height: float = 1.70
+    girth: float = 1.05
+    shirt: List[float] = field(default_factory=lambda: [70.0, 120.0, 80.0])
+    trousers: List[float] = field(default_factory=lambda: [80.0, 70.0, 60.0])
+
+
+@dataclass
 class RenderConfig:
     """Image formation: lighting, shadow, vignette, flicker and sensor noise (8-bit levels)."""
 
@@ -203,6 +222,7 @@ class SynthConfig:
     motion: MotionConfig = field(default_factory=MotionConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     occlusion: OcclusionConfig = field(default_factory=OcclusionConfig)
+    bystander: BystanderConfig = field(default_factory=BystanderConfig)
 
 
 def _build(cls, data: Mapping[str, Any]):

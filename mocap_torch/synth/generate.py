@@ -38,7 +38,7 @@ from ..cameras import Cameras, rodrigues, rotation_to_rodrigues
 from ..capture import CameraCalibration, CaptureWriter, Obstacle, Occlusion, Scene, Trc
 from .body import Primitives, body_primitives
 from .bvh import bvh_motion
-from .config import SynthConfig, config_dict, to_config
+from .config import BodyConfig, SynthConfig, config_dict, to_config
 from .motion import SPEC_JOINTS, Motion, walk_motion
 from .presets import Preset, get_preset
 from .retarget import Proportions
@@ -94,6 +94,10 @@ def make_rig(cfg: SynthConfig) -> list[CameraCalibration]:
     ins = rig.inset
     corners = [(ins, ins), (X - ins, ins), (X - ins, Y - ins), (ins, Y - ins)]
     sx, sy = cfg.width / REF_SIZE[0], cfg.height / REF_SIZE[1]
+    # another aspect (a portrait 1088x1920, a 16:9): square pixels, the short side as the
+    # reference's 480 px, the principal point's offset kept about the image's centre
+    other_aspect = cfg.width * REF_SIZE[1] != cfg.height * REF_SIZE[0]
+    s_short = min(cfg.width, cfg.height) / min(REF_SIZE)
     out = []
     for k, (cx, cy) in enumerate(corners):
         j = rig.jitter
@@ -111,11 +115,18 @@ def make_rig(cfg: SynthConfig) -> list[CameraCalibration]:
         # the rotation the file will say, so that the translation matches it exactly
         Rw = rodrigues(torch.tensor(rvec, dtype=torch.float64)).numpy()
         t = -Rw @ C
-        K = [
-            [round(fx * sx, 4), 0.0, round((ppx + 0.5) * sx - 0.5, 4)],
-            [0.0, round(fy * sy, 4), round((ppy + 0.5) * sy - 0.5, 4)],
-            [0.0, 0.0, 1.0],
-        ]
+        if other_aspect:
+            K = [
+                [round(fx * s_short, 4), 0.0, round((ppx + 0.5 - REF_SIZE[0] / 2) * s_short + cfg.width / 2 - 0.5, 4)],
+                [0.0, round(fy * s_short, 4), round((ppy + 0.5 - REF_SIZE[1] / 2) * s_short + cfg.height / 2 - 0.5, 4)],
+                [0.0, 0.0, 1.0],
+            ]
+        else:
+            K = [
+                [round(fx * sx, 4), 0.0, round((ppx + 0.5) * sx - 0.5, 4)],
+                [0.0, round(fy * sy, 4), round((ppy + 0.5) * sy - 0.5, 4)],
+                [0.0, 0.0, 1.0],
+            ]
         out.append(
             CameraCalibration(
                 name=f"cam{k + 1}",
@@ -227,6 +238,7 @@ class SynthScene:
             raise ValueError("the scene needs at least one frame")
         self.motion: Motion = motion
         self.cfg = replace(cfg, frames=motion.n_frames, obstacles=obstacles)
+        self.bystander: tuple[Motion, BodyConfig] | None = _bystander(self.cfg)
         self.calibrations = make_rig(self.cfg)
         self.cameras = Cameras.from_calibration(self.calibrations, dtype=torch.float64)
         self._cams32 = self.cameras.to(dtype=torch.float32)
@@ -322,9 +334,9 @@ class SynthScene:
         hit = t < INF
         return d, t, hit, sphere, ic, is_
 
-    def _shade_subject(self, o, d, t, sphere, ic, is_, prims) -> torch.Tensor:
-        """Colours ``(N, 3)`` of subject hits (all rays given hit)."""
-        body = self.cfg.body
+    def _shade_subject(self, o, d, t, sphere, ic, is_, prims, body: BodyConfig | None = None) -> torch.Tensor:
+        """Colours ``(N, 3)`` of subject hits (all rays given hit), drawn as ``body`` (default the subject's)."""
+        body = self.cfg.body if body is None else body
         p = o + t[:, None] * d
         n = torch.empty_like(p)
         col = torch.empty_like(p)
@@ -466,6 +478,11 @@ class SynthScene:
         masks = torch.zeros(V, H, W, dtype=torch.bool)
         visible = np.zeros(V, dtype=np.int64)
         full = np.zeros(V, dtype=np.int64)
+        # the bystander, drawn first: the subject's pixels behind them are hidden as behind furniture
+        front_depth = [s.depth for s in static]
+        hide_depth = [s.obstacle_depth for s in static]
+        if obstacles and self.bystander is not None:
+            front_depth, hide_depth = self._draw_bystander(i, images, static)
         for v in range(V):
             sb = shadow_boxes[v]
             if obstacles and sb is not None:
@@ -479,8 +496,8 @@ class SynthScene:
             u0, u1, v0, v1 = box
             d, t, hit, sphere, ic, is_ = self._cast_subject(v, box, prims)
             bw = u1 - u0 + 1
-            sdepth = static[v].depth[v0 : v1 + 1, u0 : u1 + 1].reshape(-1)
-            odepth = static[v].obstacle_depth[v0 : v1 + 1, u0 : u1 + 1].reshape(-1)
+            sdepth = front_depth[v][v0 : v1 + 1, u0 : u1 + 1].reshape(-1)
+            odepth = hide_depth[v][v0 : v1 + 1, u0 : u1 + 1].reshape(-1)
             full[v] = int(hit.sum())
             visible[v] = int((t < odepth).sum())
             front = (t < sdepth) if obstacles else hit
@@ -491,6 +508,57 @@ class SynthScene:
                 images[v, rows, cols] = colour * self.vignette()[v, rows, cols]
                 masks[v, rows, cols] = True
         return FrameRender(images, masks, visible, full)
+
+    def _draw_bystander(self, i: int, images: torch.Tensor, static: list[StaticView]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Draws the bystander into ``images`` (in place, where nothing static is in front);
+        returns per camera the depth in front of the subject (room or bystander) and the depth of
+        what hides it (furniture or bystander), ``(H, W)`` each."""
+        motion, body = self.bystander
+        pr = body_primitives(motion, i, body)
+        prims = self._prims_tensors(pr)
+        pts, radii = pr.points()
+        front, hide = [], []
+        for v, box in enumerate(self._bbox(_t(pts), _t(radii), 3.0)):
+            sd, od = static[v].depth, static[v].obstacle_depth
+            if box is not None:
+                u0, u1, v0, v1 = box
+                d, t, hit, sphere, ic, is_ = self._cast_subject(v, box, prims)
+                shape = (v1 - v0 + 1, u1 - u0 + 1)
+                t = torch.where(t < sd[v0 : v1 + 1, u0 : u1 + 1].reshape(-1), t, torch.full_like(t, INF))
+                idx = (t < INF).nonzero()[:, 0]
+                if len(idx):
+                    colour = self._shade_subject(self._cams32.centres[v], d[idx], t[idx], sphere[idx], ic[idx], is_[idx], prims, body)
+                    rows, cols = v0 + idx // shape[1], u0 + idx % shape[1]
+                    images[v, rows, cols] = colour * self.vignette()[v, rows, cols]
+                sd, od = sd.clone(), od.clone()
+                sd[v0 : v1 + 1, u0 : u1 + 1] = torch.minimum(sd[v0 : v1 + 1, u0 : u1 + 1], t.reshape(shape))
+                od[v0 : v1 + 1, u0 : u1 + 1] = torch.minimum(od[v0 : v1 + 1, u0 : u1 + 1], t.reshape(shape))
+            front.append(sd)
+            hide.append(od)
+        return front, hide
+
+
+def _bystander(cfg: SynthConfig) -> tuple[Motion, BodyConfig] | None:
+    """The bystander's standing motion and drawn body (:class:`~mocap_torch.synth.config.BystanderConfig`), or None."""
+    b = cfg.bystander
+    if b.position is None:
+        return None
+    if len(b.position) != 2:
+        raise ValueError(f"bystander.position must be [x, y] metres, got {list(b.position)}")
+    if not (b.height > 0 and b.girth > 0):
+        raise ValueError(f"bystander.height and girth must be positive, got {b.height} and {b.girth}")
+    x, y = (float(c) for c in b.position)
+    X, Y, _ = cfg.room.size
+    yaw = math.radians(b.yaw) if b.yaw is not None else math.atan2(Y / 2 - y, X / 2 - x)
+    body = replace(cfg.body, height=float(b.height), girth=float(b.girth), shirt=list(b.shirt), trousers=list(b.trousers), stripe_period=0.0,
+                   leg_scale=1.0, arm_scale=1.0, shoulder_scale=1.0, hip_scale=1.0, head_scale=1.0, thigh_scale=1.0, shin_scale=1.0,
+                   torso_scale=1.0, upper_arm_scale=1.0, forearm_scale=1.0)  # fmt: skip
+    # the walker told to stop at its first waypoint for longer than the scene: it stands there, facing the second
+    ahead = [x + 0.5 * math.cos(yaw), y + 0.5 * math.sin(yaw)]
+    walk = replace(cfg.walk, start_moving=False, variation=0.0)
+    duration = cfg.frames / cfg.fps
+    motion = walk_motion(walk, body, [[x, y], ahead], [[0, duration + 1.0]], cfg.fps, cfg.frames, np.random.default_rng(0))
+    return motion, body
 
 
 def _rgb(c) -> torch.Tensor:
@@ -509,6 +577,8 @@ def config_hash(cfg: SynthConfig) -> str:
     d = config_dict(cfg)
     d.pop("out", None)
     d.pop("overwrite", None)
+    if cfg.bystander.position is None:
+        d.pop("bystander")  # scenes without one hash as before the option existed
     h = hashlib.sha256()
     h.update(json.dumps({"version": GENERATOR_VERSION, "config": d}, sort_keys=True).encode())
     if cfg.motion.bvh:
