@@ -1,12 +1,14 @@
 """Time ``mocap-track`` end to end on a video capture, as a user sees it (issue #15, item 4).
 
-    python scripts/bench_rig.py encode PNG_CAPTURE OUT [--narrow cam1,cam2] [--crf 20]
+    python scripts/bench_rig.py encode PNG_CAPTURE OUT [--narrow cam1,cam2] [--crf 20] [--qualisys]
     python scripts/bench_rig.py time CAPTURE [overrides ...]
 
 ``encode`` turns a PNG capture (e.g. ``mocap-synth out=DIR width=1088 height=1920 fps=60
 frames=100``) into a video-only one (libx264, yuv420p; no background/, no masks/),
 the cameras named in ``--narrow`` cropped by 8 px at the right as the issue's recording had
-them (their calibration left as it was). ``time`` runs ``mocap-track`` on it twice, one frame
+them (their calibration left as it was); with ``--qualisys`` the folder is as a lab hands it over:
+the calibration as a Qualisys ``session.qca.txt`` (no ``calibration.toml``, no ``scene.toml``),
+the truth kept as ``ground_truth.trc``. ``time`` runs ``mocap-track`` on it twice, one frame
 and all of them, and prints the frames per second of the difference (the start-up, the
 background estimate and the calibration check cancel out) and the full run's ``stage_s``.
 """
@@ -28,7 +30,36 @@ import numpy as np
 from PIL import Image
 
 
-def encode(src: Path, out: Path, narrow: set[str], crf: int, preset: str) -> None:
+def write_qualisys(path: Path, cameras) -> None:
+    """The calibration as Qualisys Track Manager exports it (``.qca.txt``): each camera's centre in
+    mm, its axes (x right, y up, z back) in the world by column, intrinsics in 1/64 pixels."""
+    import torch
+
+    from mocap_torch.cameras import rodrigues
+
+    sub = 64.0
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', '<calibration source="session.qca" type="regular">', "  <cameras>"]
+    for c in cameras:
+        R = rodrigues(torch.tensor(c.rotation, dtype=torch.float64)).numpy()
+        C = -R.T @ np.asarray(c.translation, dtype=np.float64) * 1000.0
+        Q = R.T @ np.diag([1.0, -1.0, -1.0])
+        r = " ".join(f'r{i + 1}{j + 1}="{float(Q[j, i])!r}"' for i in range(3) for j in range(3))
+        K, d = np.asarray(c.matrix, dtype=np.float64), [float(v) for v in c.distortions] + [0.0] * (5 - len(c.distortions))
+        w, h = int(c.size[0]), int(c.size[1])
+        lines += [
+            f'    <camera active="1" avg-residual="0.4" serial="{c.name}" model="Miqus Video" viewrotation="0">',
+            f'      <fov_video left="0" top="0" right="{w - 1}" bottom="{h - 1}"/>',
+            f'      <transform x="{C[0]!r}" y="{C[1]!r}" z="{C[2]!r}" {r}/>',
+            f'      <intrinsic focallength="6.0" sensorMinU="0" sensorMaxU="{w * sub - 1!r}" sensorMinV="0" sensorMaxV="{h * sub - 1!r}" '
+            f'focalLengthU="{K[0, 0] * sub!r}" focalLengthV="{K[1, 1] * sub!r}" centerPointU="{K[0, 2] * sub!r}" centerPointV="{K[1, 2] * sub!r}" '
+            f'skew="{K[0, 1] * sub!r}" radialDistortion1="{d[0]!r}" radialDistortion2="{d[1]!r}" radialDistortion3="{d[4]!r}" '
+            f'tangentalDistortion1="{d[2]!r}" tangentalDistortion2="{d[3]!r}"/>',
+            "    </camera>",
+        ]
+    path.write_text("\n".join(lines + ["  </cameras>", "</calibration>", ""]))
+
+
+def encode(src: Path, out: Path, narrow: set[str], crf: int, preset: str, qualisys: bool = False) -> None:
     import av
 
     from mocap_torch.capture import load_capture
@@ -36,9 +67,12 @@ def encode(src: Path, out: Path, narrow: set[str], crf: int, preset: str) -> Non
     cap = load_capture(src, validate_images=False)
     fps = cap.fps
     (out / "videos").mkdir(parents=True, exist_ok=False)
-    for name in ("calibration.toml", "scene.toml", "ground_truth.trc"):
+    # as recorded: the calibration in another tool's format, no scene.toml; the truth kept as the reference
+    for name in ("ground_truth.trc",) if qualisys else ("calibration.toml", "scene.toml", "ground_truth.trc"):
         if (src / name).is_file():
             shutil.copy(src / name, out / name)
+    if qualisys:
+        write_qualisys(out / "session.qca.txt", cap.calibrations)
     for cam in cap.camera_names:
         frames = sorted((src / "images" / cam).glob("*.png"))
         with av.open(str(out / "videos" / f"{cam}.mp4"), "w") as c:
@@ -93,12 +127,13 @@ def main() -> None:
     e.add_argument("--narrow", default="")
     e.add_argument("--crf", type=int, default=20)
     e.add_argument("--preset", default="medium")
+    e.add_argument("--qualisys", action="store_true", help="as recorded: session.qca.txt instead of calibration.toml, no scene.toml")
     t = sub.add_parser("time")
     t.add_argument("capture", type=Path)
     t.add_argument("overrides", nargs="*")
     a = p.parse_args()
     if a.cmd == "encode":
-        encode(a.src, a.out, {n for n in a.narrow.split(",") if n}, a.crf, a.preset)
+        encode(a.src, a.out, {n for n in a.narrow.split(",") if n}, a.crf, a.preset, a.qualisys)
     else:
         time_runs(a.capture, a.overrides)
 

@@ -352,6 +352,41 @@ def test_ablation_of_refine_and_smoothing_over_suite_scenes(tmp_path):
     assert "## Ablation: filter, refinement, smoothing" in md and "| paper8 | PCO Ad 50 | filter + refine + smooth | 2 |" in md
 
 
+def test_cue_table_compares_k_and_person_silhouettes_over_common_scenes(tmp_path):
+    """PCO vs PCOK x background vs person over suite-like runs: each family compares only the scenes
+    every row tracked; a scene a row lacks is named; the person model's rates come from run.json."""
+    for scene in ("sceneA", "sceneB", "sceneC"):
+        (tmp_path / "caps" / scene).mkdir(parents=True)
+    rows = {  # label: overrides, pelvis cm per scene
+        "pco-bg": ([], {"sceneA": 10.0, "sceneB": 20.0, "sceneC": 30.0}),
+        "pcok-bg": (["scores=PCOK", "observe.silhouette=background"], {"sceneA": 8.0, "sceneB": 16.0, "sceneC": 28.0}),
+        "pco-person": (["observe.silhouette=person"], {"sceneA": 12.0, "sceneB": 14.0}),  # sceneC not tracked
+    }
+    for label, (over, pelvis) in rows.items():
+        for scene, cm in pelvis.items():
+            folder = tmp_path / "suite" / label / scene
+            _fake_job(folder, [f"capture.path={tmp_path / 'caps' / scene}", *over], 5, 5, cm, fps=6.0)
+            if "person" in label or "pcok" in label:
+                info = json.loads((folder / "run.json").read_text())
+                info["person_model"] = {"found_rate": 0.8, "used_rate": 0.6, "seconds": 2.0}  # 10 frames: 200 ms each
+                info["stage_s"]["likelihood.keypoints"] = 0.03
+                (folder / "run.json").write_text(json.dumps(info))
+    out = tmp_path / "report"
+    build_report([tmp_path / "suite"], out, plots=False)
+    got = {(r["scores"], r["silhouette"]): r for r in csv.DictReader(open(out / "cues.csv"))}
+    assert set(got) == {("PCO", "auto"), ("PCOK", "background"), ("PCO", "person")}
+    assert all(r["scenes"] == "2" for r in got.values())  # sceneC: the person row lacks it
+    assert [float(got[k]["pelvis_cm"]) for k in (("PCO", "auto"), ("PCOK", "background"), ("PCO", "person"))] == [15.0, 12.0, 13.0]
+    assert got[("PCO", "person")]["failed_scenes"] == "sceneC" and got[("PCO", "auto")]["failed_scenes"] == ""
+    assert float(got[("PCO", "person")]["person_found_rate"]) == 0.8 and float(got[("PCO", "person")]["person_s_per_frame"]) == pytest.approx(0.2)
+    assert float(got[("PCOK", "background")]["keypoints_ms_per_frame"]) == pytest.approx(3.0)
+    md = (out / "report.md").read_text()
+    assert "## Cues: PCO against PCOK, background against person silhouettes" in md
+    # the ablation keeps silhouette sources apart: three families of one stage each, so no ablation rows mix them
+    abl = list(csv.DictReader(open(out / "ablation.csv")))
+    assert len(abl) == 3 and {r["scenes"] for r in abl} == {"3", "2"}
+
+
 def test_reproduce_script_is_valid_bash():
     script = ROOT / "scripts" / "reproduce_paper.sh"
     assert os.access(script, os.X_OK)

@@ -44,7 +44,7 @@ from .cli import main
 from .jobs import Job, _Groups, find_jobs
 from .paper import PAPER
 from .plots import scene_plots
-from .tables import CSV_HEADERS, ablation_table, configurations_table, cost_table, jobs_table, preamble, recovery_table, table1, table2, table3
+from .tables import CSV_HEADERS, ablation_table, configurations_table, cost_table, cue_table, jobs_table, preamble, recovery_table, table1, table2, table3
 
 __all__ = ["PAPER", "Job", "find_jobs", "build_report", "main"]
 
@@ -72,6 +72,7 @@ def build_report(roots, out: str | Path, plots: bool = True) -> dict:
     for name, part in (
         ("recovery.csv", recovery_table(G)),
         ("ablation.csv", ablation_table(G)),
+        ("cues.csv", cue_table(G)),
         ("configurations.csv", configurations_table(G)),
         ("jobs.csv", jobs_table(roots, jobs, G, notes)),
     ):

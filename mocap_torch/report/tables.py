@@ -28,6 +28,7 @@ __all__ = [
     "cost_table",
     "recovery_table",
     "ablation_table",
+    "cue_table",
     "configurations_table",
     "jobs_table",
 ]
@@ -41,6 +42,8 @@ CSV_HEADERS = {
     "recovery.csv": ["scene", "scores", "diffusion", "runs", "occlusions", "never", "recovery_s", "recovery_s_std", "paper_recovery_s"],
     "ablation.csv": ["body", "scores", "diffusion", "particles", "stage", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
                      "recovery_s", "recovery_s_max", "never", "fps", "refine_ms_per_frame"],
+    "cues.csv": ["body", "diffusion", "particles", "scores", "silhouette", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
+                 "fps", "person_found_rate", "person_used_rate", "person_s_per_frame", "keypoints_ms_per_frame", "failed_scenes"],
     "configurations.csv": ["scene", "scores", "diffusion", "settings", "runs", "pelvis_cm", "pelvis_cm_std", "pelvis_px", "pelvis_px_std", "lankle_px", "lankle_px_std", "ms_per_frame"],
     "jobs.csv": ["job", "complete", "problem", "scene", "scores", "diffusion", "seed", "particles", "pelvis_cm", "pelvis_px", "lankle_px", "fps", "version", "git_commit", "config_hash"],
 }  # fmt: skip
@@ -286,14 +289,14 @@ def ablation_table(G: _Groups) -> Part:
         return Part([], [])
     cells: dict[tuple, dict[str, list[tuple[dict, Job]]]] = defaultdict(lambda: defaultdict(list))
     for j in G.jobs:
-        fam = (str((j.config.get("body") or {}).get("name", "?")), j.scores, j.diffusion, int((j.config.get("diffusion") or {}).get("particles", 0)))
+        fam = (_body(j), j.scores, j.diffusion, _particles(j), _silhouette(j))
         for stage, m in _stages(j):
             cells[fam + (stage,)][j.scene].append((m, j))
     order = {STAGE_FILTER: 0, "filter + smooth": 1, STAGE_REFINE: 2, STAGE_SMOOTH: 3}
     rows, csv_rows = [], []
-    fams = sorted({k[:4] for k in cells})
+    fams = sorted({k[:5] for k in cells})
     for fam in fams:
-        stages = sorted((k[4] for k in cells if k[:4] == fam), key=lambda s: order.get(s, 9))
+        stages = sorted((k[5] for k in cells if k[:5] == fam), key=lambda s: order.get(s, 9))
         common = set.intersection(*(set(cells[fam + (s,)]) for s in stages))
         if len(common) < 2:
             continue
@@ -310,9 +313,9 @@ def ablation_table(G: _Groups) -> Part:
                     rec += [float(x) for x in r if x is not None]
             worst = max(ank, key=ank.get) if ank else None
 
-            body, scores, diffusion, particles = fam
+            body, scores, diffusion, particles, sil = fam
             dl = dict(DIFFUSIONS).get(diffusion, diffusion)
-            rows.append([body, f"{scores} {dl} {particles}", stage, len(common), _fmt(_avg(pel)), _fmt(_avg(kne)), _fmt(_avg(ank)), _fmt(_avg(mp), 0),
+            rows.append([body, f"{scores} {dl} {particles}" + ("" if sil == "auto" else f", {sil} silhouettes"), stage, len(common), _fmt(_avg(pel)), _fmt(_avg(kne)), _fmt(_avg(ank)), _fmt(_avg(mp), 0),
                          DASH if worst is None else f"{ank[worst]:.1f} ({worst})", DASH if not rec else f"{np.mean(rec):.2f} / {max(rec):.2f}",
                          never, _fmt(_avg(fps)), _fmt(_avg(ref), 1) if stage != STAGE_FILTER else DASH])  # fmt: skip
             csv_rows.append([body, scores, diffusion, particles, stage, len(common), _num(_avg(pel)), _num(_avg(kne)), _num(_avg(ank)), _num(_avg(mp)),
@@ -329,6 +332,85 @@ def ablation_table(G: _Groups) -> Part:
     md.append("")
     md += _md_table(["body", "configuration", "stage", "scenes", "Pelvis cm", "LKnee cm", "LAnkle cm", "MPJPE mm", "worst LAnkle cm",
                      "recovery s", "never", "fps", "refine ms / frame"], rows)  # fmt: skip
+    md.append("")
+    return Part(md, csv_rows)
+
+
+def _silhouette(job: Job) -> str:
+    """Where the job's silhouettes came from (``observe.silhouette``), ``auto`` resolved where run.json says."""
+    src = str((job.config.get("observe") or {}).get("silhouette", "auto"))
+    if src == "auto":
+        return "auto + person" if (job.info or {}).get("person_model") else "auto"
+    return src
+
+
+def _body(job: Job) -> str:
+    return str((job.config.get("body") or {}).get("name", "?"))
+
+
+def _particles(job: Job) -> int:
+    return int((job.config.get("diffusion") or {}).get("particles", 0))
+
+
+def _person(job: Job, key: str):
+    v = ((job.info or {}).get("person_model") or {}).get(key)
+    return None if v is None else float(v)
+
+
+def cue_table(G: _Groups) -> Part:
+    """The person model's two uses over the scenes of the jobs (an accuracy suite, issue #15):
+    PCO against PCOK (the 2D keypoint score K) and background difference against the person
+    model's silhouettes, per body, diffusion and particle count.
+
+    A family's rows compare the scenes that all its rows tracked to the end; the scenes that other
+    rows have and a row lacks (its run failed or is missing, e.g. ``person`` silhouettes where the
+    model found the subject in fewer than two cameras) are named in its last column. Empty unless
+    the jobs span two scenes or more and some family has two rows.
+    """
+    if len(G.scenes) < 2:
+        return Part([], [])
+    cells: dict[tuple, dict[str, Job]] = defaultdict(dict)
+    for j in G.jobs:
+        if j.metrics:
+            cells[(_body(j), j.diffusion, _particles(j), j.scores, _silhouette(j))][j.scene] = j
+    rows, csv_rows = [], []
+    for fam in sorted({k[:3] for k in cells}):
+        keys = sorted(k for k in cells if k[:3] == fam)
+        if len(keys) < 2:
+            continue
+        common = sorted(set.intersection(*(set(cells[k]) for k in keys)))
+        if len(common) < 2:
+            continue
+        for key in keys:
+            per = {sc: [(cells[key][sc].metrics, cells[key][sc])] for sc in common}
+            pel, kne, ank, mp = (_scene_mean(per, f) for f in (_joint_mean("Pelvis"), _joint_mean("LKnee"), _joint_mean("LAnkle"), _mpjpe))
+            fps = _scene_mean(per, lambda m, j: j.fps)
+            found = _scene_mean(per, lambda m, j: _person(j, "found_rate"))
+            used = _scene_mean(per, lambda m, j: _person(j, "used_rate"))
+            cost = _scene_mean(per, lambda m, j: (_person(j, "seconds") or 0.0) / max(1, (j.info or {}).get("frames", [0, 1])[1] - (j.info or {}).get("frames", [0, 1])[0]) if _person(j, "seconds") is not None else None)
+            kms = _scene_mean(per, lambda m, j: j.stage_ms("likelihood.keypoints"))
+            worst = max(ank, key=ank.get) if ank else None
+            body, diffusion, particles, scores, sil = key
+            dl = dict(DIFFUSIONS).get(diffusion, diffusion)
+            fails = sorted(set().union(*(set(cells[k]) for k in keys)) - set(cells[key]))
+            rows.append([body, f"{dl} {particles}", scores, sil, len(common), _fmt(_avg(pel)), _fmt(_avg(kne)), _fmt(_avg(ank)), _fmt(_avg(mp), 0),
+                         DASH if worst is None else f"{ank[worst]:.1f} ({worst})", _fmt(_avg(fps)),
+                         DASH if not found else f"{100 * _avg(found):.0f} / {100 * _avg(used):.0f}" if used else f"{100 * _avg(found):.0f} / -",
+                         DASH if not cost else f"{1000 * _avg(cost):.0f}", DASH if not kms else f"{_avg(kms):.1f}", ", ".join(fails) or DASH])  # fmt: skip
+            csv_rows.append([body, diffusion, particles, scores, sil, len(common), _num(_avg(pel)), _num(_avg(kne)), _num(_avg(ank)), _num(_avg(mp)),
+                             _num(ank.get(worst) if worst else None), worst or "", _num(_avg(fps)), _num(_avg(found)), _num(_avg(used)),
+                             _num(_avg(cost)), _num(_avg(kms)), " ".join(fails)])  # fmt: skip
+    if not rows:
+        return Part([], [])
+    md = ["## Cues: PCO against PCOK, background against person silhouettes", ""]
+    md.append("Over the scenes that every row of a family (body, diffusion, particles) tracked: the mean over scenes of each run's mean 3D "
+              "error (cm); MPJPE, the mean of all the model's joints (mm); fps, the runs' tracking frames/s (run.json `fps`); person "
+              "found / used, the % of views in which the person model found the subject and in which the tracker used it (it agreed "
+              "with the estimate); person ms / frame, the model's cost per frame before tracking (0 when its cache was reused); K ms / "
+              "frame, the keypoint score's stage; not tracked: the scenes a row failed on or lacks.")  # fmt: skip
+    md.append("")
+    md += _md_table(["body", "diffusion", "scores", "silhouettes", "scenes", "Pelvis cm", "LKnee cm", "LAnkle cm", "MPJPE mm", "worst LAnkle cm",
+                     "fps", "person found / used %", "person ms / frame", "K ms / frame", "not tracked"], rows)  # fmt: skip
     md.append("")
     return Part(md, csv_rows)
 
