@@ -170,23 +170,17 @@ def _uses_person(s: TrackSettings, capture) -> bool:
     """Whether the run needs the person model: ``observe.silhouette=person``, K, or ``auto`` on a capture without masks where it is installed.
 
     Fails (:class:`~mocap_torch.config.ConfigError`) when it is asked for and not
-    installed or the rig mixes image sizes (the model takes one), and when
-    ``observe.silhouette=masks`` but the capture has none. ``auto`` on a mixed rig
-    uses the background difference.
+    installed, and when ``observe.silhouette=masks`` but the capture has none.
     """
     source = s.observe.silhouette
     if source == "masks" and not capture.has_masks:
         raise ConfigError(f"observe.silhouette=masks but {capture.root} has no masks/ (use auto, background or person)")
     wanted = [w for w, on in (("observe.silhouette=person", source == "person"), ("scores with K", "K" in s.likelihood.selected)) if on]
-    one_size = len(set(capture.image_sizes)) == 1
     if wanted:
         if not person_model_available():
             raise ConfigError(f"{' and '.join(wanted)} need the person model, which is not installed: pip install -e \".[person]\" (mediapipe==0.10.14)")
-        if not one_size:
-            raise ConfigError(f"{' and '.join(wanted)} need the person model, which takes cameras of one image size; this rig mixes "
-                              + ", ".join(sorted({f'{w}x{h}' for w, h in capture.image_sizes})) + ": use observe.silhouette=background and scores without K")
         return True
-    return source == "auto" and not capture.has_masks and one_size and person_model_available()  # auto on a mixed rig: the background
+    return source == "auto" and not capture.has_masks and person_model_available()
 
 
 def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progress: bool, reduce: int = 1):
@@ -199,7 +193,7 @@ def _person(s: TrackSettings, capture, start: int, stop: int, out: Path, progres
         d = person_detections(capture, size, start, stop, run_dir=out, progress=progress)
     except PersonModelMissing as e:
         raise ConfigError(str(e)) from None
-    return d, time.perf_counter() - t0
+    return d.reduced(reduce), time.perf_counter() - t0  # the keypoints in the pixels of the frames tracked
 
 
 class _IndexedObserver:
@@ -208,7 +202,7 @@ class _IndexedObserver:
     def __init__(self, tracker: Tracker, indices) -> None:
         self.tracker, self.indices = tracker, iter(indices)
 
-    def __call__(self, images, masks=None, sizes=None):  # sizes: the tracker's own (a person model takes one size)
+    def __call__(self, images, masks=None, sizes=None):  # sizes: the tracker keeps its own
         return self.tracker.observe(images, masks, next(self.indices, None))[0]
 
 

@@ -30,7 +30,7 @@ from .cameras import Cameras
 from .config import TrackSettings, settings as track_settings
 from .filter import FactoredFilter
 from .observe import ObservationModel
-from .observe.person import PersonDetections, agrees_with_estimate, map_keypoints
+from .observe.person import PersonDetections, agrees_with_estimate, consistent_views, map_keypoints
 from .refine import ShapeFit, fit_shape
 from .render.occluders import obstacle_depth
 from .scores import FrameMaps, Likelihood
@@ -159,6 +159,8 @@ class Tracker:
         if self._last_joints is not None:
             uv, _ = self.cameras.project(self._last_joints.to(device=device, dtype=self.cameras.dtype))  # (J, V, 2)
             found = found & agrees_with_estimate(lm.to(uv.dtype), uv.transpose(0, 1))
+        else:  # no estimate yet: the person most cameras agree on
+            found = found & consistent_views(lm.to(self.cameras.dtype), self.cameras)
         self._person_views = int(found.sum())
         return lm, pmask, found
 

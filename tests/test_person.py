@@ -189,6 +189,37 @@ def test_only_the_detection_that_agrees_with_the_estimate_counts():
     assert not pm.agrees_with_estimate(torch.full_like(lm, float("nan")), projected).any()
 
 
+def test_without_an_estimate_the_person_most_cameras_agree_on_counts():
+    """A bystander near one camera is that camera's detection; the rays through the torsos of the
+    other three meet at the subject, so that camera is left out. Two detections are both kept."""
+    from mocap_torch.synth import build_scene
+
+    cams = build_scene(preset="open", frames=1).cameras.to(dtype=torch.float32)
+    subject = torch.tensor([[3.4, 2.9, 1.35], [3.6, 2.9, 1.35], [3.4, 3.0, 0.9], [3.6, 3.0, 0.9]])  # shoulders, hips
+    bystander = subject + torch.tensor([2.4, 2.0, 0.0])
+    lm = torch.zeros(4, 33, 3)
+    for v in range(4):
+        uv, _ = cams.project(bystander if v == 2 else subject)  # (4, V, 2)
+        lm[v, list(pm.CORE), :2] = uv[:, v]
+        lm[v, list(pm.CORE), 2] = 0.9
+    assert pm.consistent_views(lm, cams).tolist() == [True, True, False, True]
+    two = lm.clone()
+    two[[0, 3]] = float("nan")
+    assert pm.consistent_views(two, cams).tolist() == [False, True, True, False]  # nothing to tell them apart by
+
+
+def test_detections_follow_frames_decoded_smaller():
+    """A video decoded at 1/4 (capture.reduce): the keypoints in its pixels, the masks as they were."""
+    kp = np.full((2, 3, 33, 3), np.nan, np.float32)
+    kp[:, :2] = 1.0
+    kp[:, :2, :, :2] = 400.0
+    d = pm.PersonDetections(0, kp, np.ones((2, 3, 12, 16), bool), (16, 12), "x")
+    r = d.reduced(4)
+    assert np.allclose(r.keypoints[:, :2, :, :2], 100.0) and np.allclose(r.keypoints[:, :2, :, 2], 1.0)
+    assert np.isnan(r.keypoints[:, 2]).all() and r.masks is d.masks and d.reduced(1) is d
+    assert np.allclose(d.keypoints[:, :2, :, :2], 400.0)  # the original untouched
+
+
 def test_restrict_to_person_drops_the_other_blob():
     m = np.zeros((60, 80), bool)
     m[10:40, 10:20] = True  # the detected person

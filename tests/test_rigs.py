@@ -288,3 +288,40 @@ def test_mixed_rig_tracks(tmp_path):
 
     with av.open(str(out / "overlay.mp4")) as v:
         assert v.streams.video[0].width == 640 and sum(1 for _ in v.decode(video=0)) == 30
+
+
+def test_the_person_model_sees_each_camera_at_its_own_size(tmp_path):
+    """On a rig that mixes cameras the detector gets each camera's own image (not the padded batch), and its
+    mask fills that camera's part of the padded maps at the one scale, as the observation pads them."""
+    from mocap_torch.observe import person as pm
+
+    root = tmp_path / "cap"
+    _mixed_capture(root, n=2)
+    cap = load_capture(root)
+    seen = []
+
+    class Detector:
+        fingerprint = "stand-in-mixed"
+
+        def __call__(self, v, image):
+            seen.append(image.shape)
+            h, w = image.shape[:2]
+            lm = np.zeros((33, 3), np.float32)
+            lm[:, 0], lm[:, 1], lm[:, 2] = 0.3 * w, np.linspace(0.2 * h, 0.8 * h, 33), 1.0
+            return lm, np.ones((h, w), np.float32)
+
+    size = (BIG[0] // 2, BIG[1] // 2)  # the largest camera's processing size at scale 0.5
+    d = pm.person_detections(cap, size, 0, 2, detector=Detector(), progress=False, shared_cache=False)
+    assert seen == [(BIG[1], BIG[0], 3), (BIG[1], BIG[0], 3), (SMALL[1], SMALL[0], 3)] * 2
+    m = d.masks  # (F, V, h, w) at the padded processing size
+    assert m.shape == (2, 3, BIG[1] // 2, BIG[0] // 2)
+    assert m[:, :2].all()
+    small = m[:, 2]
+    assert small[:, : SMALL[1] // 2, : SMALL[0] // 2].all() and small.sum() == 2 * (SMALL[1] // 2) * (SMALL[0] // 2)
+    # the tracker's observation takes them as they are: cam3's silhouette is its own part alone
+    obs = ObservationModel(silhouette="person", scale=0.5)
+    batch = next(iter(cap.frames(masks=False)))
+    _, pmask, found = d.frame(0)
+    o = obs(batch.images, None, cap.image_sizes, pmask, found)
+    assert int(o.silhouette[2].sum()) == (SMALL[1] // 2) * (SMALL[0] // 2) and int(o.silhouette[0].sum()) == (BIG[1] // 2) * (BIG[0] // 2)
+    cap.close()

@@ -42,10 +42,12 @@ that holds as the head turns: Head is not used.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
 import logging
+import math
 import os
 import sys
 from dataclasses import dataclass
@@ -56,7 +58,7 @@ import torch
 
 __all__ = [
     "PersonModelMissing", "person_model_available", "require_person_model", "BlazePose", "PersonDetections",
-    "person_detections", "JOINT_MAP", "DETECTOR_LANDMARKS", "map_keypoints", "agrees_with_estimate", "restrict_to_person",
+    "person_detections", "JOINT_MAP", "DETECTOR_LANDMARKS", "map_keypoints", "agrees_with_estimate", "consistent_views", "restrict_to_person",
 ]  # fmt: skip
 
 log = logging.getLogger("mocap_torch.person")
@@ -250,6 +252,16 @@ class PersonDetections:
     def detection_rate(self) -> float:
         return float(self.found.mean()) if self.found.size else 0.0
 
+    def reduced(self, k: int) -> "PersonDetections":
+        """The same detections with the keypoints in the pixels of frames read ``k`` times smaller
+        (``Capture.frames(reduce=k)``, as a video capture is decoded for a small processing scale);
+        the detector ran on the full-size frames, and the masks are at the processing size already."""
+        if k == 1:
+            return self
+        kp = self.keypoints.copy()
+        kp[..., :2] /= float(k)
+        return dataclasses.replace(self, keypoints=kp)
+
     def save(self, path: Path) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -351,11 +363,15 @@ def person_detections(
 def _detect(capture, size, start, stop, detector, progress) -> PersonDetections:
     from tqdm import tqdm  # noqa: PLC0415
 
-    from .resize import resize_masks  # noqa: PLC0415
+    from .resize import processing_size, resize_masks  # noqa: PLC0415
 
     V = len(capture.camera_names)
     W, H = capture.image_size
     scale = size[0] / W
+    # a rig of several sizes: each camera's image fills the top-left of the padded batch, and its
+    # mask the top-left of the padded maps, at the one scale (as the observation pads them)
+    own = [(int(w), int(h)) for w, h in capture.image_sizes]
+    small_size = [processing_size(w, h, scale)[0] for w, h in own]
     F = stop - start
     kps = np.full((F, V, 33, 3), np.nan, dtype=np.float32)
     masks = np.zeros((F, V, size[1], size[0]), dtype=bool)
@@ -368,13 +384,14 @@ def _detect(capture, size, start, stop, detector, progress) -> PersonDetections:
         for v in range(V):
             if batch.present is not None and not bool(batch.present[v]):
                 continue
-            lm, m = detector(v, imgs[v])
+            (w, h), (pw, ph) = own[v], small_size[v]
+            lm, m = detector(v, np.ascontiguousarray(imgs[v, :h, :w]))
             if lm is None:
                 continue
             kps[k, v] = lm
             if m is not None:
-                small = resize_masks(torch.from_numpy(m)[None, None], size)[0, 0].numpy() > 0.5
-                masks[k, v] = restrict_to_person(small, keypoint_box(lm), scale)
+                small = resize_masks(torch.from_numpy(m)[None, None], (pw, ph))[0, 0].numpy() > 0.5
+                masks[k, v, :ph, :pw] = restrict_to_person(small, keypoint_box(lm), scale)
     bar.close()
     return PersonDetections(start, kps, masks, tuple(size), detector.fingerprint)
 
@@ -411,6 +428,59 @@ def map_keypoints(landmarks: torch.Tensor, joint_names, scale: float, min_conf: 
     return out, size
 
 
+def _core_mid(landmarks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mid-point ``(V, 2)`` of each detection's confident shoulders and hips, and whether it has one ``(V,)``."""
+    core = landmarks[:, list(CORE)]
+    ok = (core[..., 2] >= MIN_CONFIDENCE) & torch.isfinite(core[..., 0])
+    okf = ok.to(core.dtype)
+    mid = (torch.nan_to_num(core[..., :2]) * okf[..., None]).sum(1) / okf.sum(1, keepdim=True).clamp_min(1.0)
+    return mid, ok.any(1)
+
+
+def consistent_views(landmarks: torch.Tensor, cameras, tol: float = 0.3) -> torch.Tensor:
+    """``(V,)`` bool: the cameras whose detection is of the person most cameras agree on.
+
+    With no estimate yet (the first frame, a re-initialisation) each camera's
+    detector follows whom it likes best: a bystander near one camera is that
+    camera's largest person. The rays through the detections' torso mid-points
+    (:func:`_core_mid`) are met pairwise; the point of the pair that the most
+    other rays pass within ``tol`` metres of (ties: the closer pair) is the
+    subject, and the cameras whose rays pass near it are kept. Fewer than two
+    cameras that agree: every detection is kept (nothing to tell them apart by).
+    ``cameras`` in the landmarks' pixels.
+    """
+    mid, ok = _core_mid(landmarks)
+    idx = ok.nonzero()[:, 0].tolist()
+    if len(idx) < 3:
+        return ok
+    o, d = cameras.rays(mid.to(cameras.dtype))  # (V, 3), (V, 3)
+    best, keep = (0, math.inf), ok
+    for a in range(len(idx)):
+        for b in range(a + 1, len(idx)):
+            i, j = idx[a], idx[b]
+            # the mid-point of the two rays' closest approach
+            w0 = o[i] - o[j]
+            aa, bb, cc, dd, ee = d[i] @ d[i], d[i] @ d[j], d[j] @ d[j], d[i] @ w0, d[j] @ w0
+            den = aa * cc - bb * bb
+            if float(den) < 1e-9:
+                continue
+            si, sj = (bb * ee - cc * dd) / den, (aa * ee - bb * dd) / den
+            if float(si) <= 0 or float(sj) <= 0:
+                continue
+            pi, pj = o[i] + si * d[i], o[j] + sj * d[j]
+            gap = float((pi - pj).norm())
+            if gap > tol:
+                continue
+            X = 0.5 * (pi + pj)
+            v = X - o  # (V, 3): distance of X from each camera's ray
+            dist = (v - (v * d).sum(-1, keepdim=True) * d).norm(dim=-1)
+            inliers = ok & (dist <= tol) & ((v * d).sum(-1) > 0)
+            score = (int(inliers.sum()), -gap)
+            if score > best:
+                best, keep = score, inliers
+    return keep if best[0] >= 2 else ok
+
+
 def agrees_with_estimate(landmarks: torch.Tensor, projected: torch.Tensor, factor: float = 0.5) -> torch.Tensor:
     """``(V,)`` bool: each camera's detection is of the tracked subject.
 
@@ -420,10 +490,7 @@ def agrees_with_estimate(landmarks: torch.Tensor, projected: torch.Tensor, facto
     estimate. ``landmarks (V, 33, 3)`` and ``projected (V, J, 2)`` (the
     estimate's joints, the same pixels). A camera where nobody was found is False.
     """
-    core = landmarks[:, list(CORE)]
-    ok = (core[..., 2] >= MIN_CONFIDENCE) & torch.isfinite(core[..., 0])
-    okf = ok.to(core.dtype)
-    mid = (torch.nan_to_num(core[..., :2]) * okf[..., None]).sum(1) / okf.sum(1, keepdim=True).clamp_min(1.0)
+    mid, ok = _core_mid(landmarks)
     centre = projected.mean(1)
     height = (projected[..., 1].amax(1) - projected[..., 1].amin(1)).clamp_min(1.0)
-    return ok.any(1) & ((mid - centre).norm(dim=-1) <= factor * height)
+    return ok & ((mid - centre).norm(dim=-1) <= factor * height)
