@@ -49,10 +49,10 @@ def write_qualisys(path: Path, cameras) -> None:
         lines += [
             f'    <camera active="1" avg-residual="0.4" serial="{c.name}" model="Miqus Video" viewrotation="0">',
             f'      <fov_video left="0" top="0" right="{w - 1}" bottom="{h - 1}"/>',
-            f'      <transform x="{C[0]!r}" y="{C[1]!r}" z="{C[2]!r}" {r}/>',
+            f'      <transform x="{float(C[0])!r}" y="{float(C[1])!r}" z="{float(C[2])!r}" {r}/>',
             f'      <intrinsic focallength="6.0" sensorMinU="0" sensorMaxU="{w * sub - 1!r}" sensorMinV="0" sensorMaxV="{h * sub - 1!r}" '
-            f'focalLengthU="{K[0, 0] * sub!r}" focalLengthV="{K[1, 1] * sub!r}" centerPointU="{K[0, 2] * sub!r}" centerPointV="{K[1, 2] * sub!r}" '
-            f'skew="{K[0, 1] * sub!r}" radialDistortion1="{d[0]!r}" radialDistortion2="{d[1]!r}" radialDistortion3="{d[4]!r}" '
+            f'focalLengthU="{float(K[0, 0]) * sub!r}" focalLengthV="{float(K[1, 1]) * sub!r}" centerPointU="{float(K[0, 2]) * sub!r}" '
+            f'centerPointV="{float(K[1, 2]) * sub!r}" skew="{float(K[0, 1]) * sub!r}" radialDistortion1="{d[0]!r}" radialDistortion2="{d[1]!r}" radialDistortion3="{d[4]!r}" '
             f'tangentalDistortion1="{d[2]!r}" tangentalDistortion2="{d[3]!r}"/>',
             "    </camera>",
         ]

@@ -164,7 +164,7 @@ class BystanderConfig:
     and the ground truth, as a bystander in a real recording is. ``position`` None: nobody.
 
     They stand (the procedural walker's standing pose, their own height and girth), facing
-    ``yaw`` degrees about +z (None: the room's centre).
+    ``yaw`` degrees about +z (None: the room's centre), and cast no shadow.
     """
 
     position: Optional[List[float]] = None  # [x, y] metres on the floor; None: no bystander
