@@ -101,6 +101,18 @@ def _track(capture: Path, run_dir: Path, overrides: list[str]) -> tuple[float, f
     return t1 - t0, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
 def time_runs(capture: Path, overrides: list[str]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         one, cpu_one = _track(capture, Path(tmp) / "one", [*overrides, "capture.frames=1"])
@@ -108,12 +120,16 @@ def time_runs(capture: Path, overrides: list[str]) -> None:
         full, cpu_full = _track(capture, full_dir, overrides)
         info = json.loads((full_dir / "run.json").read_text())
     n = info["frames"][1] - info["frames"][0]
-    stage = {k: round(v, 2) for k, v in info["stage_s"].items() if not k.startswith("likelihood.")}
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    stage = {k: round(v, 2) for k, v in info["stage_s"].items()}
+    print(f"machine: {_cpu_name()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     print(f"1 frame: {one:.1f} s; {n} frames: {full:.1f} s; end to end {(n - 1) / (full - one):.1f} frames/s "
           f"(tracked {info['fps']:.1f} frames/s, steady {info['fps_steady'] or 0:.1f}, elapsed {info['elapsed_s']:.1f} s)")
     print(f"CPU: {cpu_one:.1f} s and {cpu_full:.1f} s: {1e3 * (cpu_full - cpu_one) / (n - 1):.0f} ms of CPU per frame")
     print(f"stage_s: {stage}")
+    print("ms per frame: " + ", ".join(f"{k} {1e3 * v / n:.1f}" for k, v in stage.items() if k != "body_shape"))
+    if info.get("person_model"):
+        pm = info["person_model"]
+        print(f"person model: found {100 * pm['found_rate']:.0f} % of the views, used {100 * (pm['used_rate'] or 0):.0f} %, {pm['seconds']:.1f} s before tracking")
     if "overlays" in stage:
         print(f"overlays: {100 * stage['overlays'] / full:.0f} % of the run's wall time")
 
