@@ -368,7 +368,7 @@ def test_cue_table_compares_k_and_person_silhouettes_over_common_scenes(tmp_path
             _fake_job(folder, [f"capture.path={tmp_path / 'caps' / scene}", *over], 5, 5, cm, fps=6.0)
             if "person" in label or "pcok" in label:
                 info = json.loads((folder / "run.json").read_text())
-                info["person_model"] = {"found_rate": 0.8, "used_rate": 0.6, "seconds": 2.0}  # 10 frames: 200 ms each
+                info["person_model"] = {"found_rate": 0.8, "used_rate": 0.6, "seconds": 2.0}
                 info["stage_s"]["likelihood.keypoints"] = 0.03
                 (folder / "run.json").write_text(json.dumps(info))
     out = tmp_path / "report"
@@ -378,7 +378,7 @@ def test_cue_table_compares_k_and_person_silhouettes_over_common_scenes(tmp_path
     assert all(r["scenes"] == "2" for r in got.values())  # sceneC: the person row lacks it
     assert [float(got[k]["pelvis_cm"]) for k in (("PCO", "auto"), ("PCOK", "background"), ("PCO", "person"))] == [15.0, 12.0, 13.0]
     assert got[("PCO", "person")]["failed_scenes"] == "sceneC" and got[("PCO", "auto")]["failed_scenes"] == ""
-    assert float(got[("PCO", "person")]["person_found_rate"]) == 0.8 and float(got[("PCO", "person")]["person_s_per_frame"]) == pytest.approx(0.2)
+    assert float(got[("PCO", "person")]["person_found_rate"]) == 0.8 and float(got[("PCO", "person")]["person_used_rate"]) == 0.6
     assert float(got[("PCOK", "background")]["keypoints_ms_per_frame"]) == pytest.approx(3.0)
     md = (out / "report.md").read_text()
     assert "## Cues: PCO against PCOK, background against person silhouettes" in md

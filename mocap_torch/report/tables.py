@@ -43,7 +43,7 @@ CSV_HEADERS = {
     "ablation.csv": ["body", "scores", "diffusion", "particles", "stage", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
                      "recovery_s", "recovery_s_max", "never", "fps", "refine_ms_per_frame"],
     "cues.csv": ["body", "diffusion", "particles", "scores", "silhouette", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
-                 "fps", "person_found_rate", "person_used_rate", "person_s_per_frame", "keypoints_ms_per_frame", "failed_scenes"],
+                 "fps", "person_found_rate", "person_used_rate", "keypoints_ms_per_frame", "failed_scenes"],
     "configurations.csv": ["scene", "scores", "diffusion", "settings", "runs", "pelvis_cm", "pelvis_cm_std", "pelvis_px", "pelvis_px_std", "lankle_px", "lankle_px_std", "ms_per_frame"],
     "jobs.csv": ["job", "complete", "problem", "scene", "scores", "diffusion", "seed", "particles", "pelvis_cm", "pelvis_px", "lankle_px", "fps", "version", "git_commit", "config_hash"],
 }  # fmt: skip
@@ -387,7 +387,6 @@ def cue_table(G: _Groups) -> Part:
             fps = _scene_mean(per, lambda m, j: j.fps)
             found = _scene_mean(per, lambda m, j: _person(j, "found_rate"))
             used = _scene_mean(per, lambda m, j: _person(j, "used_rate"))
-            cost = _scene_mean(per, lambda m, j: (_person(j, "seconds") or 0.0) / max(1, (j.info or {}).get("frames", [0, 1])[1] - (j.info or {}).get("frames", [0, 1])[0]) if _person(j, "seconds") is not None else None)
             kms = _scene_mean(per, lambda m, j: j.stage_ms("likelihood.keypoints"))
             worst = max(ank, key=ank.get) if ank else None
             body, diffusion, particles, scores, sil = key
@@ -396,21 +395,22 @@ def cue_table(G: _Groups) -> Part:
             rows.append([body, f"{dl} {particles}", scores, sil, len(common), _fmt(_avg(pel)), _fmt(_avg(kne)), _fmt(_avg(ank)), _fmt(_avg(mp), 0),
                          DASH if worst is None else f"{ank[worst]:.1f} ({worst})", _fmt(_avg(fps)),
                          DASH if not found else f"{100 * _avg(found):.0f} / {100 * _avg(used):.0f}" if used else f"{100 * _avg(found):.0f} / -",
-                         DASH if not cost else f"{1000 * _avg(cost):.0f}", DASH if not kms else f"{_avg(kms):.1f}", ", ".join(fails) or DASH])  # fmt: skip
+                         DASH if not kms else f"{_avg(kms):.1f}", ", ".join(fails) or DASH])  # fmt: skip
             csv_rows.append([body, diffusion, particles, scores, sil, len(common), _num(_avg(pel)), _num(_avg(kne)), _num(_avg(ank)), _num(_avg(mp)),
                              _num(ank.get(worst) if worst else None), worst or "", _num(_avg(fps)), _num(_avg(found)), _num(_avg(used)),
-                             _num(_avg(cost)), _num(_avg(kms)), " ".join(fails)])  # fmt: skip
+                             _num(_avg(kms)), " ".join(fails)])  # fmt: skip
     if not rows:
         return Part([], [])
     md = ["## Cues: PCO against PCOK, background against person silhouettes", ""]
     md.append("Over the scenes that every row of a family (body, diffusion, particles) tracked: the mean over scenes of each run's mean 3D "
               "error (cm); MPJPE, the mean of all the model's joints (mm); fps, the runs' tracking frames/s (run.json `fps`); person "
               "found / used, the % of views in which the person model found the subject and in which the tracker used it (it agreed "
-              "with the estimate); person ms / frame, the model's cost per frame before tracking (0 when its cache was reused); K ms / "
-              "frame, the keypoint score's stage; not tracked: the scenes a row failed on or lacks.")  # fmt: skip
+              "with the estimate, or before an estimate with the other cameras); K ms / frame, the keypoint score's stage; not tracked: "
+              "the scenes a row lacks (its run failed or is missing). The person model's own cost is paid once per capture before "
+              "tracking and cached; scripts/bench_rig.py measures it.")  # fmt: skip
     md.append("")
     md += _md_table(["body", "diffusion", "scores", "silhouettes", "scenes", "Pelvis cm", "LKnee cm", "LAnkle cm", "MPJPE mm", "worst LAnkle cm",
-                     "fps", "person found / used %", "person ms / frame", "K ms / frame", "not tracked"], rows)  # fmt: skip
+                     "fps", "person found / used %", "K ms / frame", "not tracked"], rows)  # fmt: skip
     md.append("")
     return Part(md, csv_rows)
 
