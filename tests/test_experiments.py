@@ -369,7 +369,7 @@ def test_cue_table_compares_k_and_person_silhouettes_over_common_scenes(tmp_path
             if "person" in label or "pcok" in label:
                 info = json.loads((folder / "run.json").read_text())
                 info["person_model"] = {"found_rate": 0.8, "used_rate": 0.6, "seconds": 2.0}
-                info["stage_s"]["likelihood.keypoints"] = 0.03
+                info["stage_s"]["likelihood"] = 0.53 if "pcok" in label else 0.5
                 (folder / "run.json").write_text(json.dumps(info))
     out = tmp_path / "report"
     build_report([tmp_path / "suite"], out, plots=False)
@@ -379,7 +379,8 @@ def test_cue_table_compares_k_and_person_silhouettes_over_common_scenes(tmp_path
     assert [float(got[k]["pelvis_cm"]) for k in (("PCO", "auto"), ("PCOK", "background"), ("PCO", "person"))] == [15.0, 12.0, 13.0]
     assert got[("PCO", "person")]["failed_scenes"] == "sceneC" and got[("PCO", "auto")]["failed_scenes"] == ""
     assert float(got[("PCO", "person")]["person_found_rate"]) == 0.8 and float(got[("PCO", "person")]["person_used_rate"]) == 0.6
-    assert float(got[("PCOK", "background")]["keypoints_ms_per_frame"]) == pytest.approx(3.0)
+    assert float(got[("PCOK", "background")]["likelihood_ms_per_frame"]) == pytest.approx(53.0)
+    assert float(got[("PCO", "person")]["likelihood_ms_per_frame"]) == pytest.approx(50.0)
     md = (out / "report.md").read_text()
     assert "## Cues: PCO against PCOK, background against person silhouettes" in md
     # the ablation keeps silhouette sources apart: three families of one stage each, so no ablation rows mix them

@@ -390,7 +390,7 @@ def _detect(capture, size, start, stop, detector, progress) -> PersonDetections:
                 continue
             kps[k, v] = lm
             if m is not None:
-                small = resize_masks(torch.from_numpy(m)[None, None], (pw, ph))[0, 0].numpy() > 0.5
+                small = resize_masks(torch.from_numpy(np.array(m, dtype=np.float32))[None, None], (pw, ph))[0, 0].numpy() > 0.5  # a writable copy
                 masks[k, v, :ph, :pw] = restrict_to_person(small, keypoint_box(lm), scale)
     bar.close()
     return PersonDetections(start, kps, masks, tuple(size), detector.fingerprint)

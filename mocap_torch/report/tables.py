@@ -43,7 +43,7 @@ CSV_HEADERS = {
     "ablation.csv": ["body", "scores", "diffusion", "particles", "stage", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
                      "recovery_s", "recovery_s_max", "never", "fps", "refine_ms_per_frame"],
     "cues.csv": ["body", "diffusion", "particles", "scores", "silhouette", "scenes", "pelvis_cm", "lknee_cm", "lankle_cm", "mpjpe_mm", "lankle_cm_worst", "worst_scene",
-                 "fps", "person_found_rate", "person_used_rate", "keypoints_ms_per_frame", "failed_scenes"],
+                 "fps", "person_found_rate", "person_used_rate", "likelihood_ms_per_frame", "failed_scenes"],
     "configurations.csv": ["scene", "scores", "diffusion", "settings", "runs", "pelvis_cm", "pelvis_cm_std", "pelvis_px", "pelvis_px_std", "lankle_px", "lankle_px_std", "ms_per_frame"],
     "jobs.csv": ["job", "complete", "problem", "scene", "scores", "diffusion", "seed", "particles", "pelvis_cm", "pelvis_px", "lankle_px", "fps", "version", "git_commit", "config_hash"],
 }  # fmt: skip
@@ -387,7 +387,7 @@ def cue_table(G: _Groups) -> Part:
             fps = _scene_mean(per, lambda m, j: j.fps)
             found = _scene_mean(per, lambda m, j: _person(j, "found_rate"))
             used = _scene_mean(per, lambda m, j: _person(j, "used_rate"))
-            kms = _scene_mean(per, lambda m, j: j.stage_ms("likelihood.keypoints"))
+            kms = _scene_mean(per, lambda m, j: j.stage_ms("likelihood"))
             worst = max(ank, key=ank.get) if ank else None
             body, diffusion, particles, scores, sil = key
             dl = dict(DIFFUSIONS).get(diffusion, diffusion)
@@ -405,12 +405,12 @@ def cue_table(G: _Groups) -> Part:
     md.append("Over the scenes that every row of a family (body, diffusion, particles) tracked: the mean over scenes of each run's mean 3D "
               "error (cm); MPJPE, the mean of all the model's joints (mm); fps, the runs' tracking frames/s (run.json `fps`); person "
               "found / used, the % of views in which the person model found the subject and in which the tracker used it (it agreed "
-              "with the estimate, or before an estimate with the other cameras); K ms / frame, the keypoint score's stage; not tracked: "
+              "with the estimate, or before an estimate with the other cameras); likelihood ms / frame, the scores' stage (K's cost is its difference between PCO and PCOK); not tracked: "
               "the scenes a row lacks (its run failed or is missing). The person model's own cost is paid once per capture before "
               "tracking and cached; scripts/bench_rig.py measures it.")  # fmt: skip
     md.append("")
     md += _md_table(["body", "diffusion", "scores", "silhouettes", "scenes", "Pelvis cm", "LKnee cm", "LAnkle cm", "MPJPE mm", "worst LAnkle cm",
-                     "fps", "person found / used %", "K ms / frame", "not tracked"], rows)  # fmt: skip
+                     "fps", "person found / used %", "likelihood ms / frame", "not tracked"], rows)  # fmt: skip
     md.append("")
     return Part(md, csv_rows)
 
