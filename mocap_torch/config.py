@@ -94,6 +94,7 @@ class BodyConfig:
     shape: str = "auto"  # auto: fitted to the first seconds (>= 2 cameras seeing the subject) | none: the table scaled by height | a body_shape.json
     shape_seconds: float = 2.0  # auto: the first seconds tracked to fit it
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
+    shape_spread: float = 0.2  # auto: each fitted factor within 1 +- this of the table's
 
 
 @dataclass
@@ -201,6 +202,8 @@ def settings(cfg) -> TrackSettings:
         _build("", check_positive, value=body["height"], what="body.height")
     _build("body.", check_positive, value=body["shape_seconds"], what="shape_seconds")
     _build("body.", check_positive, value=body["shape_frames"], what="shape_frames", integer=True)
+    if not 0 < float(body.get("shape_spread", 0.2)) < 1:
+        raise ConfigError(f"body.shape_spread: must be between 0 and 1 (each factor within 1 +- it), got {body.get('shape_spread')!r}")
     if body["shape"] not in ("auto", "none") and not str(body["shape"]).endswith(".json"):
         raise ConfigError(f"body.shape: choose auto, none or a body_shape.json file, got {body['shape']!r}")
     scores = _node(cfg, "scores")["name"]

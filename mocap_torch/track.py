@@ -248,7 +248,8 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
         log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", n, "" if n == 1 else "s")
         return {"fitted": False, "seconds": 0.0}
-    fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames))
+    fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames),
+                                  spread=float(b.shape_spread))
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)

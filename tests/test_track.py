@@ -99,6 +99,7 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("scores.name=PX", "PCO"),
         ("observe.edges=everywhere", "near_silhouette"),
         ("capture.preset=moon", "occlusion"),
+        ("body.shape_spread=1.5", "shape_spread"),
     ]:
         with pytest.raises(ConfigError, match=words):
             run(_cfg(f"capture.path={scene}", override), tmp_path / "x")
