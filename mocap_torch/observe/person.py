@@ -445,9 +445,9 @@ def consistent_views(landmarks: torch.Tensor, cameras, tol: float = 0.3) -> torc
     camera's largest person. The rays through the detections' torso mid-points
     (:func:`_core_mid`) are met pairwise; the point of the pair that the most
     other rays pass within ``tol`` metres of (ties: the closer pair) is the
-    subject, and the cameras whose rays pass near it are kept. Fewer than two
-    cameras that agree: every detection is kept (nothing to tell them apart by).
-    ``cameras`` in the landmarks' pixels.
+    subject, and the cameras whose rays pass near it are kept. Fewer than three
+    detections, or no two cameras that agree: every detection is kept (nothing
+    to tell them apart by). ``cameras`` in the landmarks' pixels.
     """
     mid, ok = _core_mid(landmarks)
     idx = ok.nonzero()[:, 0].tolist()
