@@ -316,6 +316,21 @@ def test_qualisys_round_trip(tmp_path, capsys, sub, origin):
     assert_fails([f], tmp_path, capsys, "--direction", "world-to-camera", naming=f, says="contradicts")
 
 
+def test_bench_rig_writes_a_qualisys_file_the_import_reads_back(tmp_path, capsys):
+    """scripts/bench_rig.py encode --qualisys (the README's made recording) hands the rig over as a
+    .qca.txt; mocap-import-calib reads it back to the same calibration, distortion and skew included."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_rig", Path(__file__).resolve().parents[1] / "scripts" / "bench_rig.py")
+    bench_rig = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_rig)
+    cams = rig()
+    bench_rig.write_qualisys(tmp_path / "session.qca.txt", cams)
+    got, out = convert([tmp_path / "session.qca.txt"], tmp_path, capsys, "--names", ",".join(c.name for c in cams))
+    assert_same(got, cams, tol=1e-9)
+    assert "1/64 sub-pixels" in out
+
+
 # ----------------------------------------------------------------- anipose
 def write_anipose(path, cams, scale=1000.0):
     mm = [CameraCalibration(c.name, c.size, c.matrix, c.distortions, c.rotation, [v * scale for v in c.translation]) for c in cams]
