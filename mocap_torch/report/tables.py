@@ -363,9 +363,8 @@ def cue_table(G: _Groups) -> Part:
     model's silhouettes, per body, diffusion and particle count.
 
     A family's rows compare the scenes that all its rows tracked to the end; the scenes that other
-    rows have and a row lacks (its run failed or is missing, e.g. ``person`` silhouettes where the
-    model found the subject in fewer than two cameras) are named in its last column. Empty unless
-    the jobs span two scenes or more and some family has two rows.
+    rows have and a row lacks (its run failed, was interrupted or is missing) are named in its last
+    column. Empty unless the jobs span two scenes or more and some family has two rows.
     """
     if len(G.scenes) < 2:
         return Part([], [])
