@@ -270,6 +270,12 @@ def _mpjpe(m: dict, j=None):
     return 10.0 * float(np.mean(means)) if means else None
 
 
+def _errors(per_scene: dict) -> tuple[dict, dict, dict, dict, str | None]:
+    """Per scene, the mean Pelvis, LKnee, LAnkle (cm) and MPJPE (mm) over its runs, and the scene worst by LAnkle."""
+    pel, kne, ank, mp = (_scene_mean(per_scene, f) for f in (_joint_mean("Pelvis"), _joint_mean("LKnee"), _joint_mean("LAnkle"), _mpjpe))
+    return pel, kne, ank, mp, (max(ank, key=ank.get) if ank else None)
+
+
 def _avg(d: dict):
     return float(np.mean(list(d.values()))) if d else None
 
@@ -302,7 +308,7 @@ def ablation_table(G: _Groups) -> Part:
             continue
         for stage in stages:
             per_scene = {sc: cells[fam + (stage,)][sc] for sc in sorted(common)}
-            pel, kne, ank, mp = (_scene_mean(per_scene, f) for f in (_joint_mean("Pelvis"), _joint_mean("LKnee"), _joint_mean("LAnkle"), _mpjpe))
+            pel, kne, ank, mp, worst = _errors(per_scene)
             fps = _scene_mean(per_scene, lambda m, j: j.fps)
             ref = _scene_mean(per_scene, lambda m, j: j.stage_ms("refine"))
             rec, never = [], 0
@@ -311,7 +317,6 @@ def ablation_table(G: _Groups) -> Part:
                     r = m.get("recovery_s") or []
                     never += sum(x is None for x in r)
                     rec += [float(x) for x in r if x is not None]
-            worst = max(ank, key=ank.get) if ank else None
 
             body, scores, diffusion, particles, sil = fam
             dl = dict(DIFFUSIONS).get(diffusion, diffusion)
@@ -382,12 +387,11 @@ def cue_table(G: _Groups) -> Part:
             continue
         for key in keys:
             per = {sc: [(cells[key][sc].metrics, cells[key][sc])] for sc in common}
-            pel, kne, ank, mp = (_scene_mean(per, f) for f in (_joint_mean("Pelvis"), _joint_mean("LKnee"), _joint_mean("LAnkle"), _mpjpe))
+            pel, kne, ank, mp, worst = _errors(per)
             fps = _scene_mean(per, lambda m, j: j.fps)
             found = _scene_mean(per, lambda m, j: _person(j, "found_rate"))
             used = _scene_mean(per, lambda m, j: _person(j, "used_rate"))
             kms = _scene_mean(per, lambda m, j: j.stage_ms("likelihood"))
-            worst = max(ank, key=ank.get) if ank else None
             body, diffusion, particles, scores, sil = key
             dl = dict(DIFFUSIONS).get(diffusion, diffusion)
             fails = sorted(set().union(*(set(cells[k]) for k in keys)) - set(cells[key]))
