@@ -205,9 +205,7 @@ class Tracker:
 
     def reset(self) -> None:
         """Forget the filter's state: the next frame is searched for anew."""
-        self.filter.particles = self.filter.log_w = None
-        self.filter.history.clear()
-        self.filter._low_fit = 0
+        self.filter.forget()
         self._last_joints = None
         self.frames = 0
 
