@@ -86,10 +86,6 @@ class FilterSettings:
             refined too, and the best of the four kept (:func:`initial_poses`). Silhouettes look
             much alike from the front and the back: a subject found facing the wrong way stayed
             so for seconds (see the README).
-        init_window: the four headings of ``init_turns`` are filtered side by side, each on
-            its own, for this many frames from the (re)initialisation (1: the frame itself), and
-            the one whose refined objective summed over them is lowest is kept. One frame's
-            objective often could not tell them apart.
         turn_every: every this many frames while the subject moves forwards or backwards
             (faster than ``turn_speed``, within 45 degrees of its front-back axis, with O; always
             without O), and whenever O's rule above fires, the frame is also
@@ -124,7 +120,6 @@ class FilterSettings:
     limb_search: int = 64
     limb_parts: str = "own"
     init_turns: bool = True
-    init_window: int = 1
     turn_every: int = 10
     turn_margin: float = 5.0
     turn_judge: str = "all"
@@ -153,7 +148,7 @@ class FilterSettings:
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
-        for k in ("orientation_lag", "lost_frames", "init_passes", "init_window"):
+        for k in ("orientation_lag", "lost_frames", "init_passes"):
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
             check_positive(getattr(self, k), k)
@@ -185,19 +180,6 @@ class FrameResult:
     turned: bool = False
     seen: int = 0
     timings: dict = field(default_factory=dict)
-
-
-@dataclass
-class _Hypothesis:
-    """One heading's filter state (``init_window``): its particles, history and summed objective."""
-
-    particles: torch.Tensor
-    log_w: torch.Tensor
-    history: list
-    stages: list
-    low_fit: int
-    since_turn: int
-    score: float = 0.0
 
 
 def _circular_mean(angles: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -350,8 +332,6 @@ class FactoredFilter:
         self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
-        self._rivals: list[_Hypothesis] = []  # the other headings of a (re)initialisation, while init_window lasts
-        self._window = 0  # frames of init_window left
 
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
@@ -384,6 +364,12 @@ class FactoredFilter:
         lo, hi = self.body.lower[d], self.body.upper[d]
         base[:, d] = lo + u * (hi - lo)
         return base
+
+    def forget(self) -> None:
+        """Forget the state: the next frame is searched for anew."""
+        self.particles = self.log_w = None
+        self.history.clear()
+        self._low_fit = self._since_turn = 0
 
     # ------------------------------------------------------------ one frame
     def _walk(self, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, reinit: bool):
@@ -445,75 +431,29 @@ class FactoredFilter:
         best = refined[i]
         return best, self.body.clamp(q + (best - pose)), float(obj[i])  # the particles follow the estimate
 
-    def _save(self, score: float = 0.0) -> "_Hypothesis":
-        return _Hypothesis(self.particles, self.log_w, list(self.history), self.stages, self._low_fit, self._since_turn, score)
-
-    def _load(self, h: "_Hypothesis") -> None:
-        self.particles, self.log_w, self.history, self.stages = h.particles, h.log_w, list(h.history), h.stages
-        self._low_fit, self._since_turn = h.low_fit, h.since_turn
-
-    def forget(self) -> None:
-        """Forget the state: the next frame is searched for anew."""
-        self.particles = self.log_w = None
-        self.history.clear()
-        self.stages = []
-        self._low_fit = self._since_turn = 0
-        self._rivals = []
-
     @torch.no_grad()
     def step(self, maps: FrameMaps) -> FrameResult:
-        """Track one frame; returns its estimate.
-
-        At a (re)initialisation the search's headings (``init_turns``) become rival
-        hypotheses, each filtered on its own for ``init_window`` frames; every frame the
-        estimate is that of the one whose refined objective, summed since the search, is
-        lowest, and at the window's end the others are dropped.
-        """
-        cfg = self.settings
-        seen = int(_seen(maps, cfg.min_silhouette).sum())
-        reinit = self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2)
-        t_init = None
-        if reinit:
-            t0 = time.perf_counter()
-            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
-            hyps = []
-            for p in poses:
-                self.reset(p)
-                self.history, self.stages, self._low_fit, self._since_turn = [], [], 0, 0
-                hyps.append(self._save())
-            self._load(hyps[0])
-            self._rivals, self._window = hyps[1:], cfg.init_window
-            t_init = time.perf_counter() - t0
-        if not self._rivals:
-            res, _ = self._advance(maps, seen, reinit, judge=False)
-        else:  # each rival filtered on its own; the best summed objective gives the estimate
-            scored = []
-            for h in [self._save()] + self._rivals:
-                self._load(h)
-                r, obj = self._advance(maps, seen, reinit, judge=True)
-                scored.append((self._save(h.score + obj), r))
-            best = min(range(len(scored)), key=lambda i: scored[i][0].score)  # the first of equals: the search's best
-            res = scored[best][1]
-            for k in ("diffusion", "likelihood", "refine"):
-                if k in res.timings:
-                    res.timings[k] = sum(r.timings[k] for _, r in scored)
-            self._window -= 1
-            self._rivals = [h for i, (h, _) in enumerate(scored) if i != best] if self._window > 0 else []
-            self._load(scored[best][0])
-        if t_init is not None:
-            res.timings["init"] = t_init
-        return res
-
-    def _advance(self, maps: FrameMaps, seen: int, reinit: bool, judge: bool) -> tuple[FrameResult, float]:
-        """One frame of the hypothesis now loaded: its :class:`FrameResult` and (with ``judge``, or
-        when it tested a turned set) the refined estimate's objective (else 0)."""
+        """Track one frame; returns its estimate."""
         cfg = self.settings
         timings: dict[str, float] = {}
+        seen = int(_seen(maps, cfg.min_silhouette).sum())
+        reinit = False
+        starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
+        if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
+            t0 = time.perf_counter()
+            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
+            starts = []
+            for p in poses:
+                self.reset(p)
+                starts.append((self.particles, self.log_w, False))
+            self.history.clear()
+            self._low_fit = 0
+            self._since_turn = 0
+            reinit = True
+            timings["init"] = time.perf_counter() - t0
+
         flipped = False
         disp = self.displacement()
-        starts = None  # the sets this frame is filtered from: (particles, log weights, turned)
-        if reinit or self._rivals:  # (with rivals in play, they are the other headings)
-            starts = [(self.particles, self.log_w, False)]
         if starts is None:
             q, lw = self.particles, self.log_w
             if cfg.predict == "velocity" and len(self.history) >= 2:
@@ -550,16 +490,16 @@ class FactoredFilter:
         for k, (q0, lw0, turned) in enumerate(starts):
             q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, reinit)
             t0 = time.perf_counter()
-            pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=judge or len(starts) > 1)
-            if len(starts) > 1 and cfg.turn_judge == "images":
+            pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
+            if len(starts) > 1 and not reinit and cfg.turn_judge == "images":
                 obj = float(self.likelihood.objective(pose[None], maps)[0])  # no displacement: O is 0
             t_ref += time.perf_counter() - t0
             t_diff, t_lik = t_diff + td, t_lik + tl
-            # a turned set must explain the frame better by the margin
-            margin = 0.0 if k == 0 else cfg.turn_margin
+            # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
+            margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
             if best is None or obj < best[0] - margin:
                 best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned)
-        obj, pose, q, lw, self.stages, turned = best
+        _, pose, q, lw, self.stages, turned = best
         flipped = flipped or turned
         self.particles, self.log_w = q, lw
         if cfg.refinement.mode != "none":
@@ -570,5 +510,6 @@ class FactoredFilter:
         if len(self.history) > cfg.orientation_lag + 2:
             self.history.pop(0)
         timings.update(diffusion=t_diff, likelihood=t_lik)
-        res = FrameResult(pose=pose, fit=fit, ess=Weights(lw).ess, reinitialised=reinit, turned=flipped, seen=seen, timings=timings)
-        return res, float(obj)
+        return FrameResult(
+            pose=pose, fit=fit, ess=Weights(lw).ess, reinitialised=reinit, turned=flipped, seen=seen, timings=timings
+        )
