@@ -41,7 +41,6 @@ __all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose",
 ESTIMATES = ("mean", "best")
 PREDICTIONS = ("none", "velocity")
 ROOT_PARTS = ("whole", "own")
-TURN_JUDGES = ("all", "images")
 
 
 @dataclass(frozen=True)
@@ -95,10 +94,6 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every``.
-        turn_judge: what decides between a set and its turned set: ``"all"`` the fused objective
-            of the selected scores, O included, or ``"images"`` that of the image scores alone
-            (P, C, K): O, which measures the heading against the direction of travel, is what
-            asks the question (people also step backwards and sideways).
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -122,7 +117,6 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
-    turn_judge: str = "all"
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
@@ -143,7 +137,6 @@ class FilterSettings:
         check_choice(self.predict, PREDICTIONS, "predict")
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
-        check_choice(self.turn_judge, TURN_JUDGES, "turn_judge")
         for k in ("limb_search", "turn_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
@@ -491,8 +484,6 @@ class FactoredFilter:
             q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, reinit)
             t0 = time.perf_counter()
             pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
-            if len(starts) > 1 and not reinit and cfg.turn_judge == "images":
-                obj = float(self.likelihood.objective(pose[None], maps)[0])  # no displacement: O is 0
             t_ref += time.perf_counter() - t0
             t_diff, t_lik = t_diff + td, t_lik + tl
             # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
