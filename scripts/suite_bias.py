@@ -11,7 +11,10 @@ capture from the label's ``suite.json``), over the frames tracked:
   legs) with the truth's; near 0 when the legs are tracked straight while the subject's bend;
 - ``swap``: the share of frames where the left and right ankles are nearer the truth
   exchanged (left/right confusion);
-- ``lost``: the share of frames with an ankle more than 30 cm off.
+- ``lost``: the share of frames with an ankle more than 30 cm off;
+- ``away``: the share of frames where the model faces more than 90 degrees from the
+  truth (its hip line seen from above: a front/back confusion), and ``away0`` whether
+  it did so on the first frame (the search's pick).
 """
 
 from __future__ import annotations
@@ -59,6 +62,10 @@ def run_bias(run: Path, truth_path: Path) -> dict | None:
     out["swap"] = float(np.mean(swapped < same))
     worst = np.maximum(np.linalg.norm(e[:, la] - g[:, la], axis=-1), np.linalg.norm(e[:, ra] - g[:, ra], axis=-1))
     out["lost"] = float(np.mean(worst > 0.30))
+    lh, rh = names.index("LHip"), names.index("RHip")
+    facing = lambda x: np.arctan2(*(x[:, lh, :2] - x[:, rh, :2]).T[::-1])  # noqa: E731  the hip line's direction
+    off = np.abs(np.remainder(facing(e) - facing(g) + np.pi, 2 * np.pi) - np.pi)
+    out["away"], out["away0"] = float(np.mean(off > np.pi / 2)), bool(off[0] > np.pi / 2)
     return out
 
 
@@ -70,7 +77,7 @@ def main(argv=None) -> int:
         meta = json.loads((suite / "suite.json").read_text())
         paths = {s["name"]: Path(s["path"]) for s in meta["scenes"] if s.get("path")}
         print(f"== {suite.name}  ({' '.join(meta.get('overrides') or []) or 'defaults'})")
-        print(f"{'run':28} {'dz cm':>7} {'knee r':>7} {'swap':>6} {'lost':>6}")
+        print(f"{'run':28} {'dz cm':>7} {'knee r':>7} {'swap':>6} {'lost':>6} {'away':>6} {'away0':>6}")
         rows = {}
         for run in sorted(p for p in suite.iterdir() if p.is_dir() and (p / "run.json").is_file()):
             scene = next((n for n in paths if run.name.startswith(n + "-")), None)
@@ -81,14 +88,15 @@ def main(argv=None) -> int:
                 continue
             rows[run.name] = r
             kc = "-" if r["knee_corr"] is None else f"{r['knee_corr']:.2f}"
-            print(f"{run.name:28} {r['dz_cm']:7.1f} {kc:>7} {r['swap']:6.2f} {r['lost']:6.2f}")
+            print(f"{run.name:28} {r['dz_cm']:7.1f} {kc:>7} {r['swap']:6.2f} {r['lost']:6.2f} {r['away']:6.2f} {'yes' if r['away0'] else 'no':>6}")
         for body in ("paper8", "full"):
             sel = [r for n, r in rows.items() if n.endswith("-" + body) and not n.startswith("D0")]
             if sel:
                 kc = [r["knee_corr"] for r in sel if r["knee_corr"] is not None]
                 print(
                     f"{'mean held-out ' + body:28} {np.mean([r['dz_cm'] for r in sel]):7.1f} {np.mean(kc):7.2f} "
-                    f"{np.mean([r['swap'] for r in sel]):6.2f} {np.mean([r['lost'] for r in sel]):6.2f}"
+                    f"{np.mean([r['swap'] for r in sel]):6.2f} {np.mean([r['lost'] for r in sel]):6.2f} "
+                    f"{np.mean([r['away'] for r in sel]):6.2f} {sum(r['away0'] for r in sel):3d}/{len(sel)}"
                 )
     return 0
 

@@ -93,3 +93,35 @@ def test_threshold_is_a_parameter():
     assert recovery_times(e, [(10, 20)], fps=10.0, threshold=20.0) == [0.0]
     assert recovery_times(e, [(10, 20)], fps=10.0) == [pytest.approx(0.5)]
     assert recovery_times(e, [(10, 20)], fps=10.0, threshold=5.0) == [None]
+
+
+def test_suite_bias_counts_the_frames_facing_away(tmp_path):
+    """scripts/suite_bias.py's ``away``: the share of frames whose hip line is turned more than 90
+    degrees from the truth's (a front/back confusion), ``away0`` the first frame's; swapped legs alone
+    (the same hips) do not count."""
+    import importlib.util
+    from pathlib import Path
+
+    from mocap_torch.capture import Trc, write_trc
+
+    spec = importlib.util.spec_from_file_location("suite_bias", Path(__file__).resolve().parents[1] / "scripts" / "suite_bias.py")
+    bias = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bias)
+    names = ["Pelvis", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle"]
+    rng = np.random.default_rng(0)
+    F = 20
+    base = np.array([[0, 0, 1.0], [0, 0.1, 1.0], [0, -0.1, 1.0], [0.05, 0.1, 0.5], [0.05, -0.1, 0.5], [0, 0.1, 0.1], [0, -0.1, 0.1]])
+    truth = base[None] + rng.normal(0, 0.01, (F, len(names), 3)) + np.linspace(0, 1, F)[:, None, None] * np.array([1.0, 0, 0])
+    est = truth.copy()
+    turned = np.zeros(F, dtype=bool)
+    turned[[0, 3, 4, 5, 11]] = True  # these frames: turned by 180 degrees about the vertical through the pelvis
+    p = truth[:, :1, :2]
+    est[turned, :, :2] = 2 * p[turned] - truth[turned, :, :2]
+    est[7] = truth[7][[0, 1, 2, 4, 3, 6, 5]]  # legs exchanged, hips kept: not facing away
+    write_trc(tmp_path / "truth.trc", Trc(names, truth, 30.0))
+    (tmp_path / "run").mkdir()
+    write_trc(tmp_path / "run" / "trajectory.trc", Trc(names, est, 30.0))
+    r = bias.run_bias(tmp_path / "run", tmp_path / "truth.trc")
+    assert r["away"] == pytest.approx(5 / F)
+    assert r["away0"] is True
+    assert r["swap"] >= 1 / F  # frame 7's legs (and the turned frames') nearer the truth exchanged
