@@ -203,9 +203,10 @@ class Tracker:
             obs, cams, camera_weight=weight, occluder_depth=occ, max_distance=self.observer.max_distance, keypoints=kp, keypoint_size=size
         )
 
-    def reset(self) -> None:
-        """Forget the filter's state: the next frame is searched for anew."""
-        self.filter.forget()
+    def reset(self, keep_particles: bool = False) -> None:
+        """Forget the filter's state: the next frame is searched for anew (or, with
+        ``keep_particles``, filtered on from the particles as they are)."""
+        self.filter.forget(keep_particles)
         self._last_joints = None
         self.frames = 0
 
@@ -216,21 +217,34 @@ class Tracker:
         Only frames that at least ``min_cameras`` cameras see count; with fewer
         than 3 such frames nothing is fitted (None). Keywords go to
         :func:`~mocap_torch.refine.fit_shape`. The body keeps its shape unless
-        the fit explains those frames better.
+        the fit explains those frames better. With the filter's ``start="backward"`` the
+        particles are then tracked back through those batches, from the last to the first,
+        and kept: the next :meth:`step` (the first batch again) filters on from them.
         """
-        seen = []
+        seen, every = [], []
+        backward = self.filter.settings.start == "backward"
         for b in batches:
             maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
             res = self.filter.step(maps)
+            if backward:
+                every.append(maps)
             if res.seen >= min_cameras and not res.reinitialised:
                 seen.append((maps, res.pose, b.index))
-        self.reset()
         if len(seen) < 3:
+            self.reset()
             return None
         pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
         result = fit_shape(self.likelihood, torch.stack([seen[i][1] for i in pick]), [seen[i][0] for i in pick], self.filter.step_size, **fit)
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
+        if backward:  # from the pass's last state back to its first frame, in the fitted body: the tracking starts there
+            self.filter.forget(keep_particles=True)
+            self.filter.backward = True
+            for maps in reversed(every[:-1]):
+                self.filter.step(maps)
+            self.reset(keep_particles=True)
+        else:
+            self.reset()
         return result
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:

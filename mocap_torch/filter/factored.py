@@ -36,11 +36,12 @@ from ..scores import FrameMaps, Likelihood
 from .diffusion import lattice
 from .resampling import Weights
 
-__all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "initial_poses", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS"]
+__all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "initial_poses", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS", "STARTS"]
 
 ESTIMATES = ("mean", "best")
 PREDICTIONS = ("none", "velocity")
 ROOT_PARTS = ("whole", "own")
+STARTS = ("search", "backward")
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,12 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every``.
+        start: how the tracking of a capture starts where the body's shape is fitted to its
+            first seconds (``body.shape=auto``, :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
+            ``"search"`` (its first frame searched for anew) or ``"backward"`` (the particles at
+            the end of that pass tracked back, frame by frame, to the first frame, and the
+            tracking starts from them). A subject's facing is clearest once they walk, and the
+            search's pick at a still start is close to a coin toss (see the README).
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -117,6 +124,7 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
+    start: str = "search"
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
@@ -137,6 +145,7 @@ class FilterSettings:
         check_choice(self.predict, PREDICTIONS, "predict")
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
+        check_choice(self.start, STARTS, "start")
         for k in ("limb_search", "turn_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
@@ -325,6 +334,7 @@ class FactoredFilter:
         self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
+        self.backward = False  # frames come in reverse order (Tracker.calibrate_shape): O's displacement is turned round
 
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
@@ -334,12 +344,15 @@ class FactoredFilter:
         self.log_w = torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
 
     def displacement(self) -> torch.Tensor | None:
-        """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None."""
+        """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None
+        (in time's order: also while ``backward``)."""
         lag = self.settings.orientation_lag
         if len(self.history) <= lag:
             return None
         tx, ty, tz = self.body.position_dofs
         a, b = self.history[-1], self.history[-1 - lag]
+        if self.backward:  # the later frame came first: the displacement is the other way round
+            a, b = b, a
         return torch.stack([a[tx] - b[tx], a[ty] - b[ty]])
 
     def _limb_candidates(self, q: torch.Tensor, dofs: tuple[int, ...], n: int) -> torch.Tensor:
@@ -358,11 +371,14 @@ class FactoredFilter:
         base[:, d] = lo + u * (hi - lo)
         return base
 
-    def forget(self) -> None:
-        """Forget the state: the next frame is searched for anew."""
-        self.particles = self.log_w = None
+    def forget(self, keep_particles: bool = False) -> None:
+        """Forget the state: the next frame is searched for anew (or, with ``keep_particles``,
+        filtered from the particles as they are, with no history)."""
+        if not keep_particles:
+            self.particles = self.log_w = None
         self.history.clear()
         self._low_fit = self._since_turn = 0
+        self.backward = False
 
     # ------------------------------------------------------------ one frame
     def _walk(self, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, reinit: bool):
