@@ -189,3 +189,24 @@ def test_the_search_offers_the_best_pose_facing_the_other_way(world):
     one, _ = initialise_pose(body, lik, maps[0], floor_bounds(cams))
     torch.testing.assert_close(one, poses[0])
     assert float(_heading_error_deg(body, poses, truth[:1].expand(4, -1)).min()) < 45.0
+
+
+def test_tracked_backwards_o_keeps_the_walking_direction(world):
+    """``backward`` (``filter.start=backward``: the start tracked back from the body-shape pass):
+    the frames come last first, and O's displacement is still the walk's in time's order, so a
+    subject walking forwards is not turned around; the filter arrives at the first frame facing
+    the right way."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0)
+    filt.reset(truth[-1])
+    filt.backward = True
+    back = torch.stack([filt.step(m).pose for m in reversed(maps[:-1])]).flip(0)  # frames 0 .. 28
+    tx, ty, _ = body.position_dofs
+    walked = truth[-1, [tx, ty]] - truth[0, [tx, ty]]
+    assert float(filt.displacement() @ walked) > 0  # the way the subject walks, not the way the frames came
+    err = _heading_error_deg(body, back, truth[:-1])
+    assert err.max() < 45.0, err
+    assert float(_pelvis_cm(body, back, truth[:-1]).mean()) < 8.0
+    filt.forget(keep_particles=True)
+    assert filt.particles is not None and not filt.backward and not filt.history
+    assert not filt.step(maps[0]).reinitialised
