@@ -203,10 +203,10 @@ class Tracker:
             obs, cams, camera_weight=weight, occluder_depth=occ, max_distance=self.observer.max_distance, keypoints=kp, keypoint_size=size
         )
 
-    def reset(self, keep_particles: bool = False) -> None:
-        """Forget the filter's state: the next frame is searched for anew (or, with
-        ``keep_particles``, filtered on from the particles as they are)."""
-        self.filter.forget(keep_particles)
+    def reset(self, start_pose: torch.Tensor | None = None) -> None:
+        """Forget the filter's state: the next frame is searched for anew (``start_pose``: see
+        :meth:`~mocap_torch.filter.FactoredFilter.forget`)."""
+        self.filter.forget(start_pose)
         self._last_joints = None
         self.frames = 0
 
@@ -219,7 +219,8 @@ class Tracker:
         :func:`~mocap_torch.refine.fit_shape`. The body keeps its shape unless
         the fit explains those frames better. With the filter's ``start="backward"`` the
         particles are then tracked back through those batches, from the last to the first,
-        and kept: the next :meth:`step` (the first batch again) filters on from them.
+        and the estimate at the first is the next search's first pose (the next :meth:`step`
+        is the first batch again).
         """
         seen, every = [], []
         backward = self.filter.settings.start == "backward"
@@ -237,14 +238,13 @@ class Tracker:
         result = fit_shape(self.likelihood, torch.stack([seen[i][1] for i in pick]), [seen[i][0] for i in pick], self.filter.step_size, **fit)
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
-        if backward:  # from the pass's last state back to its first frame, in the fitted body: the tracking starts there
-            self.filter.forget(keep_particles=True)
+        start = None
+        if backward:  # from the pass's last state back to its first frame, in the fitted body
+            self.filter.history.clear()
             self.filter.backward = True
             for maps in reversed(every[:-1]):
-                self.filter.step(maps)
-            self.reset(keep_particles=True)
-        else:
-            self.reset()
+                start = self.filter.step(maps).pose
+        self.reset(start)
         return result
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:

@@ -207,6 +207,9 @@ def test_tracked_backwards_o_keeps_the_walking_direction(world):
     err = _heading_error_deg(body, back, truth[:-1])
     assert err.max() < 45.0, err
     assert float(_pelvis_cm(body, back, truth[:-1]).mean()) < 8.0
-    filt.forget(keep_particles=True)
-    assert filt.particles is not None and not filt.backward and not filt.history
-    assert not filt.step(maps[0]).reinitialised
+    # the estimate there goes first at the next search (Tracker.calibrate_shape): kept unless beaten by the margin
+    filt.forget(back[0])
+    assert filt.particles is None and not filt.backward and not filt.history
+    first = filt.step(maps[0])
+    assert first.reinitialised and filt.start_pose is None
+    assert float(_heading_error_deg(body, first.pose[None], truth[:1])[0]) < 45.0

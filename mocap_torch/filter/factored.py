@@ -98,9 +98,10 @@ class FilterSettings:
         start: how the tracking of a capture starts where the body's shape is fitted to its
             first seconds (``body.shape=auto``, :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
             ``"search"`` (its first frame searched for anew) or ``"backward"`` (the particles at
-            the end of that pass tracked back, frame by frame, to the first frame, and the
-            tracking starts from them). A subject's facing is clearest once they walk, and the
-            search's pick at a still start is close to a coin toss (see the README).
+            the end of that pass tracked back, frame by frame, to the first frame; the estimate
+            there joins the search's poses at the first frame, ahead of them by ``turn_margin``).
+            A subject's facing is clearest once they walk, and the search's pick at a still
+            start is close to a coin toss (see the README).
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -335,6 +336,7 @@ class FactoredFilter:
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
         self.backward = False  # frames come in reverse order (Tracker.calibrate_shape): O's displacement is turned round
+        self.start_pose: torch.Tensor | None = None  # a pose for the next search's frame, ahead of the search's own
 
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
@@ -371,11 +373,12 @@ class FactoredFilter:
         base[:, d] = lo + u * (hi - lo)
         return base
 
-    def forget(self, keep_particles: bool = False) -> None:
-        """Forget the state: the next frame is searched for anew (or, with ``keep_particles``,
-        filtered from the particles as they are, with no history)."""
-        if not keep_particles:
-            self.particles = self.log_w = None
+    def forget(self, start_pose: torch.Tensor | None = None) -> None:
+        """Forget the state: the next frame is searched for anew. A ``start_pose (D,)`` is then
+        walked and refined first, and the search's poses must explain the frame better by
+        ``turn_margin`` to replace it."""
+        self.particles = self.log_w = None
+        self.start_pose = start_pose
         self.history.clear()
         self._low_fit = self._since_turn = 0
         self.backward = False
@@ -446,11 +449,15 @@ class FactoredFilter:
         cfg = self.settings
         timings: dict[str, float] = {}
         seen = int(_seen(maps, cfg.min_silhouette).sum())
-        reinit = False
+        reinit = prior = False
         starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
         if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
             poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
+            prior = self.start_pose is not None
+            if prior:  # the pose given for this frame comes first: the search's must explain it better by the margin
+                poses = torch.cat([self.start_pose.to(poses)[None], poses])
+                self.start_pose = None
             starts = []
             for p in poses:
                 self.reset(p)
@@ -503,7 +510,7 @@ class FactoredFilter:
             t_ref += time.perf_counter() - t0
             t_diff, t_lik = t_diff + td, t_lik + tl
             # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
-            margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
+            margin = 0.0 if (k == 0 or (reinit and not prior)) else cfg.turn_margin
             if best is None or obj < best[0] - margin:
                 best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned)
         _, pose, q, lw, self.stages, turned = best
