@@ -219,8 +219,8 @@ class Tracker:
         :func:`~mocap_torch.refine.fit_shape`. The body keeps its shape unless
         the fit explains those frames better. With the filter's ``start="backward"`` the
         particles are then tracked back through those batches, from the last to the first,
-        and the estimate at the first is the next search's first pose (the next :meth:`step`
-        is the first batch again).
+        and the next :meth:`step` (the first batch again) starts from the estimate at the
+        first instead of a search.
         """
         seen, every = [], []
         backward = self.filter.settings.start == "backward"

@@ -207,7 +207,7 @@ def test_tracked_backwards_o_keeps_the_walking_direction(world):
     err = _heading_error_deg(body, back, truth[:-1])
     assert err.max() < 45.0, err
     assert float(_pelvis_cm(body, back, truth[:-1]).mean()) < 8.0
-    # the estimate there goes first at the next search (Tracker.calibrate_shape): kept unless beaten by the margin
+    # the estimate there takes the search's place (Tracker.calibrate_shape)
     filt.forget(back[0])
     assert filt.particles is None and not filt.backward and not filt.history
     first = filt.step(maps[0])

@@ -99,7 +99,7 @@ class FilterSettings:
             first seconds (``body.shape=auto``, :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
             ``"search"`` (its first frame searched for anew) or ``"backward"`` (the particles at
             the end of that pass tracked back, frame by frame, to the first frame; the estimate
-            there joins the search's poses at the first frame, ahead of them by ``turn_margin``).
+            there takes the search's place at the first frame, walked as the search's pose is).
             A subject's facing is clearest once they walk, and the search's pick at a still
             start is close to a coin toss (see the README).
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
@@ -374,9 +374,8 @@ class FactoredFilter:
         return base
 
     def forget(self, start_pose: torch.Tensor | None = None) -> None:
-        """Forget the state: the next frame is searched for anew. A ``start_pose (D,)`` is then
-        walked and refined first, and the search's poses must explain the frame better by
-        ``turn_margin`` to replace it."""
+        """Forget the state: the next frame is searched for anew, or, given ``start_pose (D,)``,
+        filtered from it as from the search's pose (``init_passes`` wide walks), with no search."""
         self.particles = self.log_w = None
         self.start_pose = start_pose
         self.history.clear()
@@ -449,15 +448,14 @@ class FactoredFilter:
         cfg = self.settings
         timings: dict[str, float] = {}
         seen = int(_seen(maps, cfg.min_silhouette).sum())
-        reinit = prior = False
+        reinit = False
         starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
         if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):
             t0 = time.perf_counter()
-            poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
-            prior = self.start_pose is not None
-            if prior:  # the pose given for this frame comes first: the search's must explain it better by the margin
-                poses = torch.cat([self.start_pose.to(poses)[None], poses])
-                self.start_pose = None
+            if self.start_pose is not None:  # a pose given for this frame: walked as the search's would be, instead of them
+                poses, self.start_pose = self.start_pose.to(self.body.dtype)[None], None
+            else:
+                poses = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid, turns=cfg.init_turns)
             starts = []
             for p in poses:
                 self.reset(p)
@@ -510,7 +508,7 @@ class FactoredFilter:
             t_ref += time.perf_counter() - t0
             t_diff, t_lik = t_diff + td, t_lik + tl
             # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
-            margin = 0.0 if (k == 0 or (reinit and not prior)) else cfg.turn_margin
+            margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
             if best is None or obj < best[0] - margin:
                 best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned)
         _, pose, q, lw, self.stages, turned = best
