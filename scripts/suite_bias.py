@@ -15,6 +15,10 @@ capture from the label's ``suite.json``), over the frames tracked:
 - ``away``: the share of frames where the model faces more than 90 degrees from the
   truth (its hip line seen from above: a front/back confusion), and ``away0`` whether
   it did so on the first frame (the search's pick).
+
+Under each label's means: over the frames where the truth's Pelvis stands (slower than
+0.1 m/s over 5 frames), how often the estimate's moves faster than 0.3 and 0.6 m/s over
+the same 5 frames (the jitter that O's rule, ``filter.turn_speed``, may read as walking).
 """
 
 from __future__ import annotations
@@ -66,6 +70,10 @@ def run_bias(run: Path, truth_path: Path) -> dict | None:
     facing = lambda x: np.arctan2(*(x[:, lh, :2] - x[:, rh, :2]).T[::-1])  # noqa: E731  the hip line's direction
     off = np.abs(np.remainder(facing(e) - facing(g) + np.pi, 2 * np.pi) - np.pi)
     out["away"], out["away0"] = float(np.mean(off > np.pi / 2)), bool(off[0] > np.pi / 2)
+    lag = 5  # O's displacement lag (filter.orientation_lag)
+    speed = lambda x: np.linalg.norm(x[lag:, p, :2] - x[:-lag, p, :2], axis=-1) * est.rate / lag  # noqa: E731
+    still = speed(g) < 0.1
+    out["still_speeds"] = speed(e)[still] if len(e) > lag else np.zeros(0)
     return out
 
 
@@ -98,6 +106,9 @@ def main(argv=None) -> int:
                     f"{np.mean([r['swap'] for r in sel]):6.2f} {np.mean([r['lost'] for r in sel]):6.2f} "
                     f"{np.mean([r['away'] for r in sel]):6.2f} {sum(r['away0'] for r in sel):3d}/{len(sel)}"
                 )
+                v = np.concatenate([r["still_speeds"] for r in sel])
+                if v.size:
+                    print(f"  the estimate's speed while the truth stands ({v.size} frames): > 0.3 m/s on {100 * np.mean(v > 0.3):.0f} %, > 0.6 m/s on {100 * np.mean(v > 0.6):.0f} %")
     return 0
 
 

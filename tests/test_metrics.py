@@ -125,3 +125,13 @@ def test_suite_bias_counts_the_frames_facing_away(tmp_path):
     assert r["away"] == pytest.approx(5 / F)
     assert r["away0"] is True
     assert r["swap"] >= 1 / F  # frame 7's legs (and the turned frames') nearer the truth exchanged
+    # the truth walks 1 m in 20 frames at 30 fps: it never stands, so no jitter is measured
+    assert r["still_speeds"].size == 0
+    # standing, with the estimate's pelvis 15 cm aside on one frame: 0.9 m/s over the 5 frames around it
+    still = np.repeat(truth[:1], F, axis=0)
+    est = still.copy()
+    est[12, :, 0] += 0.15
+    write_trc(tmp_path / "truth.trc", Trc(names, still, 30.0))
+    write_trc(tmp_path / "run" / "trajectory.trc", Trc(names, est, 30.0))
+    v = bias.run_bias(tmp_path / "run", tmp_path / "truth.trc")["still_speeds"]
+    assert v.size == F - 5 and int((v > 0.6).sum()) == 2 and float(v.max()) == pytest.approx(0.15 * 30 / 5)
