@@ -336,7 +336,7 @@ class FactoredFilter:
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
         self.backward = False  # frames come in reverse order (Tracker.calibrate_shape): O's displacement is turned round
-        self.start_pose: torch.Tensor | None = None  # a pose for the next search's frame, ahead of the search's own
+        self.start_pose: torch.Tensor | None = None  # a pose that takes the next search's place (forget)
 
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
