@@ -119,7 +119,7 @@ _LATER_KEYS = {
     ("observe", "max_side"): 640, ("capture", "reduce"): True, ("likelihood", "p_form"): "paper",
     ("filter", "refine"): "none", ("filter", "limb_search"): 0, ("body", "shape"): "none",
     ("observe", "silhouette"): "auto", ("observe", "person_band"): 0,  # auto: the masks, else the plates, as before the person model
-    ("filter", "init_turns"): False, ("filter", "turn_every"): 0, ("filter", "start"): "search", ("filter", "turn_lag"): 0,  # front/back hypotheses: at initialisation, while moving
+    ("filter", "init_turns"): False, ("filter", "turn_every"): 0, ("filter", "start"): "search",  # front/back hypotheses: at initialisation, while moving
     ("likelihood", "native"): False,  # the C kernel: the same sums to float32 rounding, but a run's particles then drift apart
     ("likelihood", "keypoint_sigma"): 0.05, ("likelihood", "keypoint_mirror"): True, ("temperatures", "K"): 0.5,  # K off: they mean nothing
     ("body", "shape_spread"): 0.2,  # the shape fit's bound, fixed before it was an option

@@ -95,8 +95,6 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every``.
-        turn_lag: frames between the outputs whose displacement O's rule and the periodic test
-            read (0: ``orientation_lag``).
         start: how the tracking of a capture starts where the body's shape is fitted to its
             first seconds (``body.shape=auto``, :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
             ``"search"`` (its first frame searched for anew) or ``"backward"`` (the particles at
@@ -127,7 +125,6 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
-    turn_lag: int = 0
     start: str = "search"
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
@@ -150,7 +147,7 @@ class FilterSettings:
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
         check_choice(self.start, STARTS, "start")
-        for k in ("limb_search", "turn_every", "turn_lag"):
+        for k in ("limb_search", "turn_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
@@ -348,10 +345,10 @@ class FactoredFilter:
         self.particles = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
         self.log_w = torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
 
-    def displacement(self, lag: int | None = None) -> torch.Tensor | None:
+    def displacement(self) -> torch.Tensor | None:
         """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None
-        (in time's order: also while ``backward``); ``m`` is ``lag`` or ``orientation_lag``."""
-        lag = lag or self.settings.orientation_lag
+        (in time's order: also while ``backward``)."""
+        lag = self.settings.orientation_lag
         if len(self.history) <= lag:
             return None
         tx, ty, tz = self.body.position_dofs
@@ -480,15 +477,13 @@ class FactoredFilter:
                 v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
                 q = self.body.clamp(q + v)
             away = moving = False
-            lag = cfg.turn_lag or cfg.orientation_lag
-            tdisp = self.displacement(lag)
-            if tdisp is not None and "O" in self.likelihood.selected and self.history:
+            if disp is not None and "O" in self.likelihood.selected and self.history:
                 # the pseudo-observation's premise: people walk forwards. Facing away
                 # from a clear displacement means a front/back confusion: turn around
                 # (with turn_every, the turned particles are a hypothesis tested now).
-                if float(tdisp.norm()) * self.fps / lag > cfg.turn_speed:
+                if float(disp.norm()) * self.fps / cfg.orientation_lag > cfg.turn_speed:
                     h = self.history[-1][self.body.heading_dof]
-                    travel = torch.atan2(tdisp[1], tdisp[0])
+                    travel = torch.atan2(disp[1], disp[0])
                     off = torch.remainder(h - travel + math.pi, 2 * math.pi) - math.pi
                     away = abs(float(off)) > math.radians(120)
                     # moving along the body's front-back axis: then O tells the front from the back
@@ -524,7 +519,7 @@ class FactoredFilter:
         fit = _fit(self.likelihood, pose, maps)
         self._low_fit = self._low_fit + 1 if (fit < cfg.lost_fit and seen >= 2) else 0
         self.history.append(pose)
-        if len(self.history) > max(cfg.orientation_lag, cfg.turn_lag) + 2:
+        if len(self.history) > cfg.orientation_lag + 2:
             self.history.pop(0)
         timings.update(diffusion=t_diff, likelihood=t_lik)
         return FrameResult(
