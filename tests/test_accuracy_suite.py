@@ -210,3 +210,34 @@ def test_command_line(suite):
     assert suite.parse([]).overrides == [] and suite.parse([]).jobs == 2
     assert suite.main(["--list"]) == 0
     assert suite.main(["--body", "paper9", "--list"]) == 2
+
+
+def test_suite_compare_counts_scenes_per_draw_and_over_draws(tmp_path):
+    """scripts/suite_compare.py: per draw the means and on how many scenes the MPJPE got
+    lower or higher; over the draws the mean of the draws' means and the summed counts."""
+    spec = importlib.util.spec_from_file_location("suite_compare", ROOT / "scripts" / "suite_compare.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def label(name, mpjpe, ankle):
+        held = {f"S{i}": {"Pelvis": {"mean": 5.0}, "LKnee": {"mean": 6.0}, "LAnkle": {"mean": a}, "mpjpe_mm": m} for i, (m, a) in enumerate(zip(mpjpe, ankle))}
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "suite.json").write_text(json.dumps({"bodies": {"full": {"held_out": held}, "paper8": {"held_out": {}}}}))
+        return tmp_path / name
+
+    pairs = [
+        (label("a0", [100, 200, 300], [10, 20, 30]), label("b0", [90, 210, 100], [9, 22, 12])),  # one scene much better, one worse
+        (label("a1", [100, 100, 100], [10, 10, 10]), label("b1", [100, 120, 130], [10, 12, 13])),  # same on one, worse on two
+    ]
+    r = mod.compare(pairs)
+    assert set(r) == {"full"}  # paper8: no scene in both
+    d0, d1 = r["full"]["draws"]
+    assert (d0["lower"], d0["higher"], d0["median_mm"]) == (2, 1, -10.0)
+    assert d0["mean_base"]["mpjpe_mm"] == pytest.approx(200.0) and d0["mean_other"]["LAnkle"] == pytest.approx(43 / 3)
+    assert (d1["lower"], d1["higher"], d1["median_mm"]) == (0, 2, 20.0)
+    o = r["full"]["overall"]
+    assert (o["lower"], o["higher"], o["scenes"]) == (2, 3, 6)
+    assert o["mean_other"]["mpjpe_mm"] == pytest.approx((400 / 3 + 350 / 3) / 2)
+    assert mod.main([str(p) for p in pairs[0]]) == 0
+    with pytest.raises(SystemExit):
+        mod.main([str(pairs[0][0])])  # not a pair
