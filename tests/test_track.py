@@ -230,3 +230,29 @@ def test_interrupted_run_keeps_the_frames_done(scene, tmp_path, signame, code):
         assert r.returncode == 0, r.stderr[-3000:]
         nxt = read_trc(Path(f"{out}-from{n}") / "trajectory.trc")
         np.testing.assert_array_equal(nxt.frame_numbers, [n + 1, n + 2])
+
+
+@pytest.mark.parametrize("start", ["search", "backward"])
+def test_the_shape_pass_hands_the_start_on(scene, start):
+    """Tracker.calibrate_shape with ``filter.start``: ``search`` leaves the first frame to a search;
+    ``backward`` tracks the pass back to its first frame and hands that estimate on, near the truth."""
+    import torch
+
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+
+    capture = load_capture(scene)
+    tracker = Tracker.from_config(_cfg(f"capture.path={scene}", f"filter.start={start}"), capture, background=capture.background())
+    fit = tracker.calibrate_shape(capture.frames(start=0, stop=20, masks=True), frames=4)
+    assert fit is not None and tracker.filter.particles is None and tracker.frames == 0
+    pose = tracker.filter.start_pose
+    if start == "search":
+        assert pose is None
+        return
+    truth = capture.ground_truth
+    pelvis = tracker.body.joints(pose[None].to(tracker.body.dtype))[0, 0]
+    true = torch.as_tensor(truth.xyz[0, list(truth.names).index("Pelvis")], dtype=pelvis.dtype)
+    assert float((pelvis - true).norm()) < 0.15
+    batch = next(iter(capture.frames(start=0, stop=1, masks=True)))
+    first = tracker.step(batch.images, batch.masks, batch.present, batch.index)
+    assert first.reinitialised and tracker.filter.start_pose is None  # walked in the search's place
