@@ -21,7 +21,6 @@ turn and a quarter turn right of it), a filter starts from that pose alone and t
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -32,15 +31,11 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hydra import compose, initialize_config_dir  # noqa: E402
+sys.path.insert(0, str(REPO / "scripts"))
 
 import mocap_torch.filter.factored as factored  # noqa: E402
-from mocap_torch.body import read_shape  # noqa: E402
-from mocap_torch.capture import load_capture, read_trc  # noqa: E402
-from mocap_torch.config import register, validate  # noqa: E402
-from mocap_torch.paths import config_dir  # noqa: E402
-from mocap_torch.track import plan  # noqa: E402
-from mocap_torch.tracker import Tracker  # noqa: E402
+from mocap_torch.capture import read_trc  # noqa: E402
+from truth_scores import rebuild  # noqa: E402  the run folder rebuilt as it ran
 
 
 def hip_heading(xyz: np.ndarray, names: list[str]) -> float:
@@ -53,25 +48,14 @@ def main(argv=None) -> int:
     ap.add_argument("run", type=Path)
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args(argv)
-    run = json.loads((args.run / "run.json").read_text())
-    overrides = [a for a in run["command"][1:] if "=" in a and not a.startswith(("hydra.", "output."))]
-    register()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="track", overrides=overrides)
-    capture = load_capture(cfg.capture.path)
-    settings, reduce = plan(cfg, validate(cfg), capture)
+    cfg, capture, reduce, make_tracker = rebuild(args.run)
     truth = read_trc(Path(cfg.capture.path) / "ground_truth.trc")
     batches = list(capture.frames(start=0, stop=args.frames, masks=True, reduce=reduce))
     search = factored.initial_poses
     print(f"{'heading':>7} {'obj0':>8} {'obj5':>8} {'obj10':>8} {'objN':>8} {'away0':>6}  away every 3rd frame")
     try:
         for k in range(4):
-            tracker = Tracker.build(
-                settings, capture.cameras(reduce=reduce), capture.fps, height=capture.scene.subject_height,
-                background=capture.background(reduce=reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
-            )  # fmt: skip
-            if (args.run / "body_shape.json").is_file():
-                tracker.body.set_shape(read_shape(args.run / "body_shape.json", tracker.body))
+            tracker = make_tracker()
             factored.initial_poses = lambda *a, k=k, **kw: search(*a, **kw)[k : k + 1]  # this heading alone
             objs, away = [], []
             for b in batches:

@@ -68,6 +68,33 @@ def fit_to_joints(body, q0: torch.Tensor, target: torch.Tensor, idx: list[int], 
     return q.detach()
 
 
+def rebuild(run_dir: Path, extra=()):
+    """A ``mocap-track`` run folder as it ran: ``(cfg, capture, reduce, make_tracker)``.
+
+    The run's overrides (plus ``extra``) composed again, its capture and decoding
+    reduction, and a function that builds a fresh tracker with the run's fitted body
+    shape (``body_shape.json``).
+    """
+    run = json.loads((run_dir / "run.json").read_text())
+    overrides = [a for a in run["command"][1:] if "=" in a and not a.startswith(("hydra.", "output."))] + list(extra)
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="track", overrides=overrides)
+    capture = load_capture(cfg.capture.path)
+    settings, reduce = plan(cfg, validate(cfg), capture)  # the run's processing sizes, its frames decoded as it decodes them
+
+    def make_tracker() -> Tracker:
+        tracker = Tracker.build(
+            settings, capture.cameras(reduce=reduce), capture.fps, height=capture.scene.subject_height,
+            background=capture.background(reduce=reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
+        )  # fmt: skip
+        if (run_dir / "body_shape.json").is_file():
+            tracker.body.set_shape(read_shape(run_dir / "body_shape.json", tracker.body))
+        return tracker
+
+    return cfg, capture, reduce, make_tracker
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
@@ -75,19 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*", help="mocap-track overrides added to the run's")
     ap.add_argument("--true-shape", action="store_true", help="fit and score the truth pose with the true segment lengths")
     args = ap.parse_args(argv)
-    run = json.loads((args.run / "run.json").read_text())
-    overrides = [a for a in run["command"][1:] if "=" in a and not a.startswith(("hydra.", "output."))] + args.overrides
-    register()
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="track", overrides=overrides)
-    capture = load_capture(cfg.capture.path)
-    settings, reduce = plan(cfg, validate(cfg), capture)  # the run's processing sizes, its frames decoded as it decodes them
-    tracker = Tracker.build(
-        settings, capture.cameras(reduce=reduce), capture.fps, height=capture.scene.subject_height,
-        background=capture.background(reduce=reduce), obstacles=capture.scene.obstacles, seed=int(cfg.seed),
-    )  # fmt: skip
-    if (args.run / "body_shape.json").is_file():
-        tracker.body.set_shape(read_shape(args.run / "body_shape.json", tracker.body))
+    cfg, capture, reduce, make_tracker = rebuild(args.run, args.overrides)
+    tracker = make_tracker()
     body, lik = tracker.body, tracker.likelihood
     with open(args.run / "states.csv") as f:
         rows = [r for r in csv.DictReader(f) if r.get("trajectory", "raw") == "raw"]
