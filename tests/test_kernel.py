@@ -198,3 +198,55 @@ def test_native_off_falls_back_to_the_tensor_path(frame, monkeypatch):
         a, b = Likelihood(model, scores="PC").scores(qs, fm), Likelihood(model, scores="PC", native=True).scores(qs, fm)
     for k in a:
         torch.testing.assert_close(b[k], a[k])
+
+
+# ------------------------------------------------------------------ the C library's image helpers
+@needs_native
+@pytest.mark.parametrize("N,H,W,T,p", [(4, 120, 160, 30, 0.004), (3, 41, 67, 10, 0.05), (2, 30, 25, 45, 0.01), (1, 5, 7, 3, 0.3), (2, 64, 64, 12, 0.0)])
+def test_native_distance_is_the_tensor_paths(N, H, W, T, p):
+    """The C truncated EDT gives the tensor path's integers where the distance is at most T, and the
+    same map once truncated (``distance_map(..., "fast")``), with edges near one corner (its box) or none."""
+    from mocap_torch.observe.distance import _fast, squared_distance_truncated
+
+    g = torch.Generator().manual_seed(H * W)
+    e = torch.rand(N, 1, H, W, generator=g) < p
+    if N > 1:
+        e[1] = False
+        e[1, 0, : H // 4, : W // 5] = torch.rand(H // 4, W // 5, generator=g) < 0.05  # edges in one corner only
+    ref = squared_distance_truncated(e, T)
+    got = native.squared_distance_native(e, T)
+    near = ref <= T * T
+    assert torch.equal(got <= T * T, near) and torch.equal(got[near], ref[near].to(got.dtype))
+    for md in (float(T), T + 0.5):
+        d = _fast(e, md)
+        assert torch.equal(d, ref.float().sqrt().clamp_max(md))
+
+
+@needs_native
+@pytest.mark.parametrize("sigma", [0.6, 1.5, 3.0])
+def test_native_blur_is_the_convolutions(sigma):
+    """The refinement's smoothed silhouette: the C blur equals the two conv2d to float32 rounding, borders included."""
+    from mocap_torch.refine import _blur_conv, smooth_silhouette
+
+    s = (torch.rand(3, 1, 37, 53, generator=torch.Generator().manual_seed(1)) > 0.6).float()
+    r = max(1, int(math.ceil(3 * sigma)))
+    x = torch.arange(-r, r + 1, dtype=s.dtype)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    torch.testing.assert_close(smooth_silhouette(s, sigma), _blur_conv(s, k, r), atol=1e-6, rtol=0)
+    assert smooth_silhouette(s, 0.0) is s
+
+
+def test_without_the_c_library_distance_and_blur_take_torch(monkeypatch):
+    """Native off: the distance map and the blur are computed by torch, to the same values."""
+    from mocap_torch.observe.distance import distance_map
+    from mocap_torch.refine import smooth_silhouette
+
+    e = torch.rand(2, 1, 40, 50, generator=torch.Generator().manual_seed(3)) < 0.01
+    s = torch.rand(2, 1, 40, 50, generator=torch.Generator().manual_seed(4))
+    d0, b0 = distance_map(e, "fast", 12.0), smooth_silhouette(s, 1.5)
+    monkeypatch.setattr(native, "_tried", True)
+    monkeypatch.setattr(native, "_lib", None)
+    assert not native.available()
+    torch.testing.assert_close(distance_map(e, "fast", 12.0), d0, atol=0, rtol=0)
+    torch.testing.assert_close(smooth_silhouette(s, 1.5), b0, atol=1e-6, rtol=0)

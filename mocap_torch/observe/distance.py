@@ -3,7 +3,8 @@ nearest edge pixel, truncated at ``max_distance``.
 
 Methods (``method``):
 
-- ``"fast"`` (torch only, CPU or CUDA, the same code): exact truncated EDT,
+- ``"fast"`` (torch, CPU or CUDA, the same code; on the CPU the C library of the
+  lattice kernel computes the same integers where it is available): exact truncated EDT,
   separable. A row pass gives each pixel's distance to the nearest edge pixel of
   its row, as an exact 1-D L1 min-convolution done in ``O(log T)`` shifted minima
   (a window of half-width ``c`` combined with the pair ``{0: 0, +-s: s}``,
@@ -101,7 +102,13 @@ def squared_distance_truncated(edges: torch.Tensor, radius: int, crop: bool = Tr
 
 
 def _fast(e: torch.Tensor, max_distance: float) -> torch.Tensor:
-    d2 = squared_distance_truncated(e, int(math.floor(max_distance)))
+    from ..scores import native  # the C library of the lattice kernel: on the CPU, the same integers, several times faster
+
+    radius = int(math.floor(max_distance))
+    if e.device.type == "cpu" and e.numel() > 0 and native.available():
+        d2 = native.squared_distance_native(e, radius)
+    else:
+        d2 = squared_distance_truncated(e, radius)
     return d2.float().sqrt_().clamp_max_(max_distance)
 
 

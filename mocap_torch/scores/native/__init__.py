@@ -1,4 +1,4 @@
-"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients.
+"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; and two image helpers.
 
 The tensor path tests every lattice point of every part against every other
 part for the union of parts (``likelihood.union``): ``L^2`` work per particle
@@ -7,6 +7,14 @@ particles in this CPU's vectors, in OpenMP threads (``torch.get_num_threads()``)
 and tests a pair of parts only where their bounding boxes meet for some
 particle of the tile. Its arithmetic follows the tensor path operation by
 operation, so the sums agree to float32 rounding (``tests/test_kernel.py``).
+
+The same library holds two image helpers of the CPU path, each checked
+against its torch reference (``tests/test_kernel.py``):
+:func:`blur_separable_native`, the refinement's smoothed silhouette (torch's
+one-channel ``conv2d`` took 5-12 ms of a four-camera 320x240 frame, this
+0.7), and :func:`squared_distance_native`, the exact truncated distance
+transform of ``observe.distance`` ``"fast"`` (the same integers; 0.8 ms
+against 2.9).
 
 It is compiled on first use with the system's C compiler (``$CC``, else
 ``cc``; about a second), for this CPU (``-march=native``), into
@@ -32,7 +40,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "blur_separable_native", "squared_distance_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -112,6 +120,12 @@ def _load():
     f.restype = ctypes.c_int
     p, i = ctypes.c_void_p, ctypes.c_int
     f.argtypes = [p, p, p, p, p, i, i, i, i, i, ctypes.c_float, i, i, i, i, i, i, i, p, p, p, p]
+    g = lib.mocap_blur_separable
+    g.restype = ctypes.c_int
+    g.argtypes = [p, p, p, i, i, i, p, i, i]
+    d = lib.mocap_sq_distance_truncated
+    d.restype = ctypes.c_int
+    d.argtypes = [p, p, i, i, i, i, i]
     _lib = lib
     return _lib
 
@@ -177,3 +191,37 @@ def lattice_overlap_native(
     return Overlap(
         out[0].to(dt) if pixel else None, out[1].to(dt) if pixel else None, out[2].to(dt) if chamfer else None, out[3].to(dt) if chamfer else None
     )
+
+
+def blur_separable_native(x: torch.Tensor, taps: torch.Tensor) -> torch.Tensor:
+    """``x (..., H, W)`` CPU float32 blurred by the odd-length ``taps`` along each row, then each
+    column, edges replicated (:func:`~mocap_torch.refine.smooth_silhouette`'s two convolutions)."""
+    lib = _load()
+    if lib is None:
+        raise RuntimeError("the native lattice kernel is not available")
+    H, W = x.shape[-2:]
+    src = x.to(torch.float32).contiguous()
+    k = taps.to(torch.float32).contiguous()
+    tmp, out = torch.empty_like(src), torch.empty_like(src)
+    rc = lib.mocap_blur_separable(src.data_ptr(), tmp.data_ptr(), out.data_ptr(), src.numel() // (H * W), H, W, k.data_ptr(), (k.numel() - 1) // 2,
+                                  int(torch.get_num_threads()))  # fmt: skip
+    if rc != 0:
+        raise RuntimeError(f"native blur failed ({rc})")
+    return out
+
+
+def squared_distance_native(edges: torch.Tensor, radius: int) -> torch.Tensor:
+    """:func:`~mocap_torch.observe.distance.squared_distance_truncated` of CPU ``edges (..., H, W)``
+    by the C library: the same integers (int32), exactly."""
+    lib = _load()
+    if lib is None:
+        raise RuntimeError("the native lattice kernel is not available")
+    H, W = edges.shape[-2:]
+    e = edges.to(torch.uint8).contiguous()
+    out = torch.empty(e.shape, dtype=torch.int32)
+    n = e.numel() // (H * W) if H * W else 0
+    if n:
+        rc = lib.mocap_sq_distance_truncated(e.data_ptr(), out.data_ptr(), n, H, W, int(radius), int(torch.get_num_threads()))
+        if rc != 0:
+            raise RuntimeError(f"native distance failed ({rc})")
+    return out

@@ -12,6 +12,7 @@
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 #define MAX_PARTS 64
 #define B 16 /* particles per tile */
@@ -187,6 +188,111 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
             if (pixel) { inter[i] = (float)s_inter[b]; area[i] = (float)s_area[b]; }
             if (chamfer) { dsum[i] = (float)s_d[b]; count[i] = (float)s_n[b]; }
         }
+    }
+    return 0;
+}
+
+/* A separable blur of N planes (H, W) by the taps k[0..2r] (k[r] the centre), edges replicated: along each
+   row into tmp, then along each column into out, each sum taken from the first tap to the last (the order
+   of refine.smooth_silhouette's two convolutions). For the gradient refinement's smoothed silhouette, which
+   torch's CPU conv2d of one channel computes about ten times slower. */
+int mocap_blur_separable(const float *in, float *tmp, float *out, int N, int H, int W, const float *k, int r, int threads) {
+    if (r < 0 || H <= 0 || W <= 0) return -1;
+#pragma omp parallel num_threads(threads)
+    {
+        float pad[W + 2 * r];
+#pragma omp for schedule(static)
+        for (int64_t row = 0; row < (int64_t)N * H; ++row) {
+            const float *src = in + row * W;
+            float *dst = tmp + row * W;
+            for (int j = 0; j < r; ++j) { pad[j] = src[0]; pad[W + r + j] = src[W - 1]; }
+            for (int x = 0; x < W; ++x) pad[r + x] = src[x];
+            for (int x = 0; x < W; ++x) dst[x] = 0.0f;
+            for (int i = 0; i <= 2 * r; ++i) {
+                const float ki = k[i];
+                const float *p = pad + i;
+                for (int x = 0; x < W; ++x) dst[x] += ki * p[x];
+            }
+        }
+    }
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int64_t row = 0; row < (int64_t)N * H; ++row) {
+        const int64_t n = row / H;
+        const int y = (int)(row % H);
+        const float *plane = tmp + n * (int64_t)H * W;
+        float *dst = out + row * W;
+        for (int x = 0; x < W; ++x) dst[x] = 0.0f;
+        for (int i = 0; i <= 2 * r; ++i) {
+            int j = y + i - r;
+            j = j < 0 ? 0 : (j >= H ? H - 1 : j);
+            const float *src = plane + (int64_t)j * W;
+            const float ki = k[i];
+            for (int x = 0; x < W; ++x) dst[x] += ki * src[x];
+        }
+    }
+    return 0;
+}
+
+/* The exact squared Euclidean distance to the nearest edge pixel of N planes (H, W), up to T, as
+   mocap_torch.observe.distance.squared_distance_truncated computes it: a row pass (the L1 distance
+   along the row, capped at T + 1, by a sweep each way), then a column pass (the minimum over
+   |k| <= min(T, H - 1) of the row pass squared plus k^2). Where the distance exceeds T the value is
+   (T + 1)^2 or below (T + 1)^2 + T^2, as there. Only the box around each plane's edge pixels widened by
+   T is computed (outside it every pixel is farther than T: (T + 1)^2). Integers throughout: the same
+   values as the tensor path, exactly. */
+int mocap_sq_distance_truncated(const uint8_t *edges, int32_t *out, int N, int H, int W, int T, int threads) {
+    if (T < 0 || H <= 0 || W <= 0) return -1;
+    const int32_t big = T + 1, big2 = (T + 1) * (T + 1);
+    const int K = T < H - 1 ? T : H - 1;
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int n = 0; n < N; ++n) {
+        const uint8_t *e = edges + (int64_t)n * H * W;
+        int32_t *o = out + (int64_t)n * H * W;
+        int y0 = H, y1 = -1, x0 = W, x1 = -1;
+        for (int y = 0; y < H; ++y)
+            for (int x = 0; x < W; ++x)
+                if (e[(int64_t)y * W + x]) {
+                    if (y < y0) y0 = y;
+                    if (y > y1) y1 = y;
+                    if (x < x0) x0 = x;
+                    if (x > x1) x1 = x;
+                }
+        for (int64_t i = 0; i < (int64_t)H * W; ++i) o[i] = big2;
+        if (y1 < 0) continue; /* no edge pixel */
+        const int ya = y0 - T < 0 ? 0 : y0 - T, yb = y1 + T >= H ? H - 1 : y1 + T;
+        const int xa = x0 - T < 0 ? 0 : x0 - T, xb = x1 + T >= W ? W - 1 : x1 + T;
+        const int w = xb - xa + 1, h = yb - ya + 1;
+        int32_t *g2 = (int32_t *)malloc(sizeof(int32_t) * (size_t)w * (size_t)h);
+        if (!g2) continue;
+        for (int y = ya; y <= yb; ++y) { /* the row pass, squared */
+            const uint8_t *er = e + (int64_t)y * W;
+            int32_t *gr = g2 + (int64_t)(y - ya) * w;
+            int32_t d = big;
+            for (int x = xa; x <= xb; ++x) { d = er[x] ? 0 : (d + 1 < big ? d + 1 : big); gr[x - xa] = d; }
+            d = big;
+            for (int x = xb; x >= xa; --x) {
+                d = er[x] ? 0 : (d + 1 < big ? d + 1 : big);
+                if (d < gr[x - xa]) gr[x - xa] = d;
+            }
+            for (int x = 0; x < w; ++x) gr[x] *= gr[x];
+        }
+        for (int y = ya; y <= yb; ++y) { /* the column pass */
+            int32_t *orow = o + (int64_t)y * W + xa;
+            const int32_t *grow = g2 + (int64_t)(y - ya) * w;
+            for (int x = 0; x < w; ++x) orow[x] = grow[x];
+            for (int k = 1; k <= K; ++k) {
+                const int32_t k2 = k * k;
+                if (y - k >= ya) {
+                    const int32_t *s = g2 + (int64_t)(y - k - ya) * w;
+                    for (int x = 0; x < w; ++x) { const int32_t v = s[x] + k2; orow[x] = v < orow[x] ? v : orow[x]; }
+                }
+                if (y + k <= yb) {
+                    const int32_t *s = g2 + (int64_t)(y + k - ya) * w;
+                    for (int x = 0; x < w; ++x) { const int32_t v = s[x] + k2; orow[x] = v < orow[x] ? v : orow[x]; }
+                }
+            }
+        }
+        free(g2);
     }
     return 0;
 }
