@@ -129,11 +129,14 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
 
     The scale is ``observe``'s for the largest camera (:meth:`ObserveSettings.rig_scale`:
     halved while the maps' longest side exceeds ``observe.max_side``), applied to every
-    camera. A video capture whose scale is ``1 / k`` (k an integer that divides every
-    camera's size) is decoded straight to it (``capture.reduce``; the decoder's area
-    filter costs nothing beside its colour conversion, where converting and moving
-    full-size frames and shrinking them cost most of a frame's time at 1088x1920);
-    the settings returned then observe those frames at the scale left (1).
+    camera. A capture whose scale is ``1 / k`` (k an integer that divides every
+    camera's size) is decoded straight to it (``capture.reduce``): videos by the
+    decoder's area filter, which costs nothing beside its colour conversion, where
+    converting and moving full-size frames and shrinking them cost most of a frame's
+    time at 1088x1920; image files by ``k x k`` block means rounded to 8 bits
+    (Pillow's ``reduce``) in the decoding process, where the tracker's block mean of
+    the full-size frames cost 3 ms of a 640x480 four-camera frame. The settings
+    returned then observe those frames at the scale left (1).
 
     Raises:
         ConfigError: a scale that gives a camera a fractional processing size.
@@ -149,7 +152,7 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
         ) from None
     k = 1
     n = round(1.0 / scale)
-    if getattr(cfg.capture, "reduce", True) and capture.source == "videos" and n >= 2 and abs(1.0 / scale - n) < 1e-9 and capture.reduces(n):
+    if getattr(cfg.capture, "reduce", True) and n >= 2 and abs(1.0 / scale - n) < 1e-9 and capture.reduces(n):
         k = n
     observe = dataclasses.replace(s.observe, scale=scale * k, size=None, max_side=None)
     proc = [processing_size(w, h, scale)[0] for w, h in sizes]
@@ -161,7 +164,7 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
         "processing at scale %g (%s%s): %s%s", scale, asked,
         "" if s.observe.size is not None or scale == s.observe.scale else f", halved for observe.max_side={s.observe.max_side}",
         "; ".join(f"{w}x{h} -> {p[0]}x{p[1]} ({', '.join(ns)})" for ((w, h), p), ns in groups.items()),
-        f"; videos decoded at 1/{k}" if k > 1 else "",
+        f"; frames decoded at 1/{k}" if k > 1 else "",
     )  # fmt: skip
     return dataclasses.replace(s, observe=observe), k
 

@@ -280,7 +280,7 @@ def test_mixed_rig_tracks(tmp_path):
     summary = run(cfg, out)
     assert summary["frames"] == 30
     info = json.loads((out / "run.json").read_text())
-    assert info["processing"] == {"scale": 0.5, "decoded_at": 1.0,
+    assert info["processing"] == {"scale": 0.5, "decoded_at": 0.5,
                                   "sizes": {"cam1": [320, 240], "cam2": [316, 240], "cam3": [160, 120], "cam4": [160, 120]}}  # fmt: skip
     assert info["capture_warnings"] == [msg]
     assert summary["metrics"]["joints_cm"]["Pelvis"]["mean"] < 15.0, summary["metrics"]["joints_cm"]
