@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from ._checks import check_choice, check_positive
 from .scores import FrameMaps, Likelihood
+from .scores import native
 
 __all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit"]
 
@@ -73,13 +74,24 @@ class RefineSettings:
 
 
 def smooth_silhouette(silhouette: torch.Tensor, sigma: float) -> torch.Tensor:
-    """``silhouette (V, 1, H, W)`` blurred by a separable Gaussian of ``sigma`` px (itself when 0)."""
+    """``silhouette (V, 1, H, W)`` blurred by a separable Gaussian of ``sigma`` px (itself when 0).
+
+    On the CPU in float32 the C library of the lattice kernel blurs it
+    (:func:`~mocap_torch.scores.native.blur_separable_native`, to float32 rounding the same, several
+    times faster than torch's one-channel ``conv2d``); elsewhere, or without it, two ``conv2d``.
+    """
     if sigma <= 0:
         return silhouette
     r = max(1, int(math.ceil(3 * sigma)))
     x = torch.arange(-r, r + 1, dtype=silhouette.dtype, device=silhouette.device)
     k = torch.exp(-0.5 * (x / sigma) ** 2)
     k = k / k.sum()
+    if silhouette.device.type == "cpu" and silhouette.dtype == torch.float32 and not silhouette.requires_grad and native.available():
+        return native.blur_separable_native(silhouette, k)
+    return _blur_conv(silhouette, k, r)
+
+
+def _blur_conv(silhouette: torch.Tensor, k: torch.Tensor, r: int) -> torch.Tensor:
     out = F.conv2d(F.pad(silhouette, (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1))
     return F.conv2d(F.pad(out, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1))
 
@@ -139,6 +151,8 @@ def refine_poses(
     body = likelihood.body
     sil = smooth_silhouette(maps.silhouette, settings.blur)
     q0 = q0.detach()
+    if displacement is None:  # O is 0 either way; one compiled graph for both
+        displacement = q0.new_zeros(2)
     u = torch.zeros_like(q0, requires_grad=True)
     opt = torch.optim.Adam([u], lr=settings.step_size)
     loss_fn = _loss_function(likelihood.compiled)
@@ -161,7 +175,12 @@ def refine_poses(
                 u.copy_((_project(body, q0 + u * unit) - q0) / unit)
     with torch.no_grad():
         q = _project(body, q0 + u * unit)
-        before, after = (loss_fn(likelihood, x, maps, maps.silhouette, *args) for x in (q0, q))
+    # judged in grad mode, as the steps are, so that one compiled graph serves both (each graph costs
+    # a second or two of tracing at every start); the gradient is not taken
+    zero = torch.zeros_like(q0, requires_grad=True)
+    with torch.enable_grad():
+        before, after = (loss_fn(likelihood, x + zero * unit, maps, maps.silhouette, *args).detach() for x in (q0, q))
+    with torch.no_grad():
         better = after < before
         return torch.where(better[:, None], q, q0), torch.where(better, after, before)
 
