@@ -27,6 +27,20 @@ def test_same_frames_as_the_threads(scene):
         assert (a.masks is None) == (b.masks is None)
 
 
+def test_frames_decoded_at_half_are_the_resized_full_frames(scene):
+    """``reduce=2`` on image files, in the child and in threads: float32 block means equal to the bit to
+    the tracker's own resize of the full frames (8-bit rounding of them moved the accuracy suite)."""
+    from mocap_torch.observe.resize import resize_images
+
+    cap = load_capture(scene)
+    full = list(cap.frames(start=0, stop=3))
+    threads = list(cap.frames(start=0, stop=3, reduce=2))
+    child = list(process_frames(cap, 0, 3, reduce=2))
+    for f, t, c in zip(full, threads, child):
+        want = resize_images(f.images, (f.images.shape[-1] // 2, f.images.shape[-2] // 2))
+        assert torch.equal(t.images, want) and torch.equal(c.images, want)
+
+
 def test_a_dropped_camera_comes_through(scene, tmp_path):
     root = tmp_path / "cap"
     shutil.copytree(scene, root)

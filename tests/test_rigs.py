@@ -81,11 +81,13 @@ def test_mixed_sizes_load_padded(tmp_path):
     bg = cap.background()
     assert bg.shape == (3, 3, BIG[1], BIG[0]) and not bg[2, :, h:].any()
     np.testing.assert_array_equal((bg[2, :, :h, :w].permute(1, 2, 0) * 255).round().byte().numpy(), data["cam3"][2])
-    # shrunk as decoded (here Pillow's box reduction): each camera by 2, padded likewise
+    # shrunk as decoded: each camera by 2, padded likewise, the block means the tracker's resize makes of the full frame, to the bit
     r = cap.read(1, reduce=2)
     assert r.images.shape == (3, 3, BIG[1] // 2, BIG[0] // 2)
-    want = np.asarray(Image.fromarray(data["cam3"][0][1]).reduce(2))
-    np.testing.assert_array_equal((r.images[2, :, : h // 2, : w // 2].permute(1, 2, 0) * 255).round().byte().numpy(), want)
+    want = resize_images(b.images[2:3, :, :h, :w], (w // 2, h // 2))[0]
+    assert torch.equal(r.images[2, :, : h // 2, : w // 2], want)
+    assert torch.equal(r.images[:2], resize_images(b.images[:2], (BIG[0] // 2, BIG[1] // 2)))
+    assert torch.equal(cap.background(reduce=2)[2, :, : h // 2, : w // 2], resize_images(bg[2:3, :, :h, :w], (w // 2, h // 2))[0])
     assert cap.cameras(reduce=2).size.tolist() == [[144, 80], [144, 80], [72, 40]]
     assert not cap.reduces(32) and cap.reduces(16)  # 144x80 / 32 is not whole
     with pytest.raises(ValueError, match="not all divisible"):

@@ -91,8 +91,13 @@ def _shrink(arr: np.ndarray, crop: tuple[int, int], reduce: int = 1, mask: bool 
     """``arr`` cropped at the right and bottom to ``crop = (w, h)``, then shrunk ``reduce`` times (``k x k`` block means).
 
     The block mean keeps the pixel-centre convention of ``Cameras.scaled(1 / reduce)``
-    (:mod:`mocap_torch.observe.resize`); 8-bit images are rounded to 8 bits (Pillow's
-    ``reduce``). With ``mask``, ``arr`` is a mask: a pixel above 127 is the subject, and a
+    (:mod:`mocap_torch.observe.resize`). An 8-bit image comes out as float32 in [0, 1]:
+    its values over 255, then the block sums taken as
+    :func:`~mocap_torch.observe.resize.resize_images` takes them (along each row, then
+    down the columns, then times ``1 / reduce**2``), so the frames decoded at ``1 / k`` are
+    those the tracker's own resize made of the full-size ones, to the bit (rounded to 8
+    bits, as Pillow's ``reduce`` gives them, they moved the accuracy suite's errors).
+    With ``mask``, ``arr`` is a mask: a pixel above 127 is the subject, and a
     reduced pixel is the subject when at least half of its block is (as
     :func:`~mocap_torch.observe.resize.resize_masks` decides); uint8 {0, 255} out.
     """
@@ -106,9 +111,20 @@ def _shrink(arr: np.ndarray, crop: tuple[int, int], reduce: int = 1, mask: bool 
         arr = fg.astype(np.uint8) * np.uint8(255)
     if reduce == 1:
         return arr
-    if arr.dtype == np.uint8:
-        out = np.asarray(Image.fromarray(np.ascontiguousarray(arr)).reduce(reduce))
-        return (out >= 128).astype(np.uint8) * np.uint8(255) if mask else out.copy()
-    k = reduce  # 16-bit files, as float32
+    k = reduce
     hh, ww = h // k, w // k
+    if arr.dtype == np.uint8 and mask:
+        out = np.asarray(Image.fromarray(np.ascontiguousarray(arr)).reduce(reduce))
+        return (out >= 128).astype(np.uint8) * np.uint8(255)
+    if arr.dtype == np.uint8:
+        x = arr[: hh * k, : ww * k].astype(np.float32)
+        np.divide(x, np.float32(255.0), out=x)
+        a = x[:, 0::k]
+        for i in range(1, k):
+            a = a + x[:, i::k]
+        b = a[0::k]
+        for i in range(1, k):
+            b = b + a[i::k]
+        return b * np.float32(1.0 / (k * k))
+    # 16-bit files, as float32
     return arr[: hh * k, : ww * k].reshape(hh, k, ww, k, *arr.shape[2:]).mean((1, 3), dtype=np.float32)

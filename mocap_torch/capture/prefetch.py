@@ -50,7 +50,7 @@ def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks,
     try:
         cap = Capture(root, validate_images=False)
         start, stop = indices
-        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=torch.uint8, reduce=reduce):
+        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=images.dtype, reduce=reduce):
             while True:
                 try:
                     k = free.get(timeout=_POLL_S)
@@ -105,7 +105,10 @@ class ProcessFrames:
         w, h = w // reduce, h // reduce
         want_masks = bool(masks) and capture.has_masks
         ctx = torch.multiprocessing.get_context("spawn")
-        self.images = torch.empty((slots, V, 3, h, w), dtype=torch.uint8).share_memory_()  # 8-bit: a quarter of the bytes
+        # 8-bit: a quarter of the bytes; image files decoded at 1/k come as float32 block means (as many bytes as
+        # the full-size 8-bit frame), whose 8-bit rounding moved the accuracy suite's errors
+        self._float = reduce > 1 and capture.source != "videos"
+        self.images = torch.empty((slots, V, 3, h, w), dtype=torch.float32 if self._float else torch.uint8).share_memory_()
         self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
         self.free, self.ready = ctx.Queue(), ctx.Queue()
         for k in range(slots):
@@ -142,7 +145,7 @@ class ProcessFrames:
                 _, k, index, has_masks, present, dropped = msg
                 batch = FrameBatch(
                     index,
-                    self.images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
+                    self.images[k].clone() if self._float else self.images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
                     self.masks[k].clone() if has_masks else None,
                     None if present is None else torch.tensor(present, dtype=torch.bool),
                     dropped,
