@@ -250,3 +250,20 @@ def test_without_the_c_library_distance_and_blur_take_torch(monkeypatch):
     assert not native.available()
     torch.testing.assert_close(distance_map(e, "fast", 12.0), d0, atol=0, rtol=0)
     torch.testing.assert_close(smooth_silhouette(s, 1.5), b0, atol=1e-6, rtol=0)
+
+
+@needs_native
+@pytest.mark.parametrize("shape,k", [((48, 64, 3), 2), ((64, 36, 3), 4), ((30, 42), 3)])
+def test_native_block_mean_is_the_numpy_one(shape, k, monkeypatch):
+    """Image files decoded at 1/k: the C block means equal the numpy ones to the bit (8-bit in, float32 out)."""
+    import numpy as np
+
+    from mocap_torch.capture.png import _shrink
+
+    arr = np.random.default_rng(k).integers(0, 256, shape, dtype=np.uint8)
+    got = _shrink(arr, (shape[1], shape[0]), k)
+    monkeypatch.setattr(native, "_tried", True)
+    monkeypatch.setattr(native, "_lib", None)
+    ref = _shrink(arr, (shape[1], shape[0]), k)
+    assert got.dtype == ref.dtype == np.float32 and got.shape == ref.shape == (shape[0] // k, shape[1] // k, *shape[2:])
+    assert np.array_equal(got, ref)

@@ -117,6 +117,10 @@ def _shrink(arr: np.ndarray, crop: tuple[int, int], reduce: int = 1, mask: bool 
         out = np.asarray(Image.fromarray(np.ascontiguousarray(arr)).reduce(reduce))
         return (out >= 128).astype(np.uint8) * np.uint8(255)
     if arr.dtype == np.uint8:
+        from ..scores import native  # the same values in C, ten times faster (in the decoding process, beside PNG decoding)
+
+        if native.available():
+            return native.block_mean_u8_native(arr[: hh * k, : ww * k], k)
         x = arr[: hh * k, : ww * k].astype(np.float32)
         np.divide(x, np.float32(255.0), out=x)
         a = x[:, 0::k]

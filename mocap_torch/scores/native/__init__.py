@@ -40,7 +40,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "blur_separable_native", "squared_distance_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +126,9 @@ def _load():
     d = lib.mocap_sq_distance_truncated
     d.restype = ctypes.c_int
     d.argtypes = [p, p, i, i, i, i, i]
+    m = lib.mocap_block_mean_u8
+    m.restype = ctypes.c_int
+    m.argtypes = [p, p, i, i, i, i]
     _lib = lib
     return _lib
 
@@ -224,4 +227,22 @@ def squared_distance_native(edges: torch.Tensor, radius: int) -> torch.Tensor:
         rc = lib.mocap_sq_distance_truncated(e.data_ptr(), out.data_ptr(), n, H, W, int(radius), int(torch.get_num_threads()))
         if rc != 0:
             raise RuntimeError(f"native distance failed ({rc})")
+    return out
+
+
+def block_mean_u8_native(arr, k: int):
+    """The ``k x k`` block means of an 8-bit numpy image ``(H, W)`` or ``(H, W, C)`` (H and W multiples of ``k``)
+    as float32 in [0, 1], by the C library: :func:`~mocap_torch.capture.png._shrink`'s values to the bit."""
+    import numpy as np
+
+    lib = _load()
+    if lib is None:
+        raise RuntimeError("the native lattice kernel is not available")
+    a = np.ascontiguousarray(arr)
+    H, W = a.shape[:2]
+    C = a.shape[2] if a.ndim == 3 else 1
+    out = np.empty((H // k, W // k, *a.shape[2:]), dtype=np.float32)
+    rc = lib.mocap_block_mean_u8(a.ctypes.data, out.ctypes.data, H, W, C, int(k))
+    if rc != 0:
+        raise RuntimeError(f"native block mean failed ({rc})")
     return out

@@ -296,3 +296,33 @@ int mocap_sq_distance_truncated(const uint8_t *edges, int32_t *out, int N, int H
     }
     return 0;
 }
+
+/* The k x k block means of an 8-bit image (H, W, C) as float32 (H/k, W/k, C) in [0, 1], in the operations and
+   order of mocap_torch.capture.png._shrink (each value over 255, the sums along the row, then down the column,
+   then times 1 / k^2), so that the result is the same to the bit. */
+int mocap_block_mean_u8(const uint8_t *in, float *out, int H, int W, int C, int k) {
+    if (k < 1 || H < k || W < k || C < 1) return -1;
+    const int h = H / k, w = W / k;
+    const float inv = (float)(1.0 / (double)(k * k));
+    float lut[256]; /* each value over 255, divided once */
+    for (int i = 0; i < 256; ++i) lut[i] = (float)i / 255.0f;
+    float *row = (float *)malloc(sizeof(float) * (size_t)w * (size_t)C);
+    if (!row) return -2;
+    for (int y = 0; y < h; ++y) {
+        float *o = out + (int64_t)y * w * C;
+        for (int i = 0; i < k; ++i) {
+            const uint8_t *src = in + ((int64_t)y * k + i) * W * C;
+            for (int x = 0; x < w; ++x) {
+                const uint8_t *px = src + (int64_t)x * k * C;
+                for (int c = 0; c < C; ++c) {
+                    float a = lut[px[c]];
+                    for (int j = 1; j < k; ++j) a = a + lut[px[j * C + c]];
+                    row[x * C + c] = i == 0 ? a : row[x * C + c] + a;
+                }
+            }
+        }
+        for (int x = 0; x < w * C; ++x) o[x] = row[x] * inv;
+    }
+    free(row);
+    return 0;
+}
