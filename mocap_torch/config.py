@@ -84,7 +84,7 @@ class CaptureConfig:
     frames: Optional[int] = None  # track only the first N frames
     start: int = 0
     decode: str = "process"  # process: frames decoded in a child process (no GIL shared with the tracker); thread: in threads of this one
-    reduce: bool = True  # frames decoded straight to the processing size when it is 1/2, 1/4 ... of theirs (videos: the decoder's area filter; images: 8-bit block means); false: full size, resized after
+    reduce: bool = True  # frames decoded straight to the processing size when it is 1/2, 1/4 ... of theirs (videos: the decoder's area filter; images: float32 block means, the tracker's own resize to the bit); false: full size, resized after
 
 
 @dataclass

@@ -133,10 +133,11 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
     camera's size) is decoded straight to it (``capture.reduce``): videos by the
     decoder's area filter, which costs nothing beside its colour conversion, where
     converting and moving full-size frames and shrinking them cost most of a frame's
-    time at 1088x1920; image files by ``k x k`` block means rounded to 8 bits
-    (Pillow's ``reduce``) in the decoding process, where the tracker's block mean of
-    the full-size frames cost 3 ms of a 640x480 four-camera frame. The settings
-    returned then observe those frames at the scale left (1).
+    time at 1088x1920; image files by ``k x k`` block means in the decoding process,
+    as float32 equal to the bit to the tracker's own resize of the full-size frames
+    (:func:`~mocap_torch.capture.png._shrink`), where that resize cost 3 ms of a
+    640x480 four-camera frame. The settings returned then observe those frames at
+    the scale left (1).
 
     Raises:
         ConfigError: a scale that gives a camera a fractional processing size.

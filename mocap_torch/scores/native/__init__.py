@@ -1,4 +1,4 @@
-"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; and two image helpers.
+"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; and three image helpers.
 
 The tensor path tests every lattice point of every part against every other
 part for the union of parts (``likelihood.union``): ``L^2`` work per particle
@@ -8,13 +8,15 @@ and tests a pair of parts only where their bounding boxes meet for some
 particle of the tile. Its arithmetic follows the tensor path operation by
 operation, so the sums agree to float32 rounding (``tests/test_kernel.py``).
 
-The same library holds two image helpers of the CPU path, each checked
-against its torch reference (``tests/test_kernel.py``):
+The same library holds three image helpers of the CPU path, each checked
+against its torch or numpy reference (``tests/test_kernel.py``):
 :func:`blur_separable_native`, the refinement's smoothed silhouette (torch's
 one-channel ``conv2d`` took 5-12 ms of a four-camera 320x240 frame, this
-0.7), and :func:`squared_distance_native`, the exact truncated distance
+0.7); :func:`squared_distance_native`, the exact truncated distance
 transform of ``observe.distance`` ``"fast"`` (the same integers; 0.8 ms
-against 2.9).
+against 2.9); and :func:`block_mean_u8_native`, the block means of image
+files decoded at ``1 / k`` (the same floats; 0.6 ms a 640x480 camera against
+numpy's 2.4).
 
 It is compiled on first use with the system's C compiler (``$CC``, else
 ``cc``; about a second), for this CPU (``-march=native``), into
