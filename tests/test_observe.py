@@ -376,8 +376,8 @@ def test_cuda_matches_cpu():
 def test_near_silhouette_edges_on_the_box_are_the_whole_images(band):
     """Sobel edges near the silhouette are computed on the box around it: the same edges as on the whole
     images, with silhouettes at different places in each camera, one cut by the image border."""
-    from mocap_torch.observe.edges import _edges, _near_box, _sobel_edges, to_grey
-    from mocap_torch.observe.morphology import _morph, mask_boundary
+    from mocap_torch.observe.edges import _edges, _sobel_edges, to_grey
+    from mocap_torch.observe.morphology import _morph, box_around, mask_boundary
 
     g = torch.Generator().manual_seed(band)
     images = torch.rand(3, 3, 60, 80, generator=g)
@@ -386,7 +386,7 @@ def test_near_silhouette_edges_on_the_box_are_the_whole_images(band):
     sil[0, 0, 10:30, 5:20] = True  # near the left border
     sil[1, 0, 40:60, 50:70] = True  # cut by the bottom border
     sil[2, 0, 25:35, 60:80] = True  # cut by the right border
-    assert _near_box(sil, band + 2) is not None  # the box path is taken
+    assert box_around(sil[:, 0], band + 2, 0.6) is not None  # the box path is taken
     want = (_sobel_edges(to_grey(images), 0.05) & _morph(sil, 2 * band + 1, True)) | mask_boundary(sil)
     assert torch.equal(_edges(images, sil.float(), "sobel", "near_silhouette", 0.05, band), want)
-    assert _near_box(torch.zeros_like(sil), 2) is None and _near_box(torch.ones_like(sil), 2) is None
+    assert box_around(torch.zeros_like(sil[:, 0]), 2, 0.6) is None and box_around(torch.ones_like(sil[:, 0]), 2, 0.6) is None

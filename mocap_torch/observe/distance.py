@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._checks import as_bool_masks, check_choice, check_masks
+from .morphology import box_around
 
 __all__ = ["distance_map", "DistanceMap", "squared_distance_truncated", "DISTANCE_METHODS"]
 
@@ -59,22 +60,9 @@ def squared_distance_truncated(edges: torch.Tensor, radius: int, crop: bool = Tr
     if crop and edges.ndim >= 2 and edges.numel() > 0:
         H, W = edges.shape[-2:]
         flat = edges.reshape(-1, H, W)
-        rows, cols = flat.any(-1), flat.any(-2)  # (N, H), (N, W)
-        has = rows.any(-1)
-        # first and last True row / column of each image (an image without edges: the whole range)
-        ar_h = torch.arange(H, device=edges.device)
-        ar_w = torch.arange(W, device=edges.device)
-        y0 = torch.where(rows, ar_h, H).amin(-1).clamp_max(H - 1)
-        y1 = torch.where(rows, ar_h, -1).amax(-1).clamp_min(0)
-        x0 = torch.where(cols, ar_w, W).amin(-1).clamp_max(W - 1)
-        x1 = torch.where(cols, ar_w, -1).amax(-1).clamp_min(0)
-        spans = torch.stack([torch.where(has, y1 - y0, 0).amax(), torch.where(has, x1 - x0, 0).amax()]).tolist()
-        h, w = spans[0] + 1 + 2 * radius, spans[1] + 1 + 2 * radius
-        if h * w < 0.7 * H * W and h < H and w < W:
-            ys = (y0 - radius).clamp(0, H - h)
-            xs = (x0 - radius).clamp(0, W - w)
-            ri = (ys[:, None] + torch.arange(h, device=edges.device))[:, :, None]
-            ci = (xs[:, None] + torch.arange(w, device=edges.device))[:, None, :]
+        box = box_around(flat, radius, 0.7)
+        if box is not None:
+            ri, ci = box
             n = torch.arange(flat.shape[0], device=edges.device)[:, None, None]
             part = squared_distance_truncated(flat[n, ri, ci], radius, crop=False)
             big = radius + 1

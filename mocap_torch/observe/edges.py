@@ -32,7 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._checks import as_bool_masks, as_float_images, check_choice, check_images, check_masks
-from .morphology import _morph, mask_boundary
+from .morphology import _morph, box_around, mask_boundary
 
 __all__ = ["to_grey", "sobel_gradient", "edge_map", "EdgeMap", "EDGE_METHODS", "EDGE_MODES"]
 
@@ -96,26 +96,6 @@ def _canny_edges(grey: torch.Tensor, threshold: float) -> torch.Tensor:
     return e > 0.5
 
 
-def _near_box(near: torch.Tensor, margin: int) -> tuple[int, int, torch.Tensor, torch.Tensor] | None:
-    """One crop size ``(h, w)`` for the batch and each image's top-left ``(ys, xs)`` holding its True pixels of
-    ``near (V, 1, H, W)`` and ``margin`` more on each side (clamped into the image); None when not much smaller."""
-    H, W = near.shape[-2:]
-    rows, cols = near.any(-1)[:, 0], near.any(-2)[:, 0]  # (V, H), (V, W)
-    if not bool(rows.any()):
-        return None
-    ar_h, ar_w = torch.arange(H, device=near.device), torch.arange(W, device=near.device)
-    has = rows.any(-1)
-    y0 = torch.where(rows, ar_h, H).amin(-1).clamp_max(H - 1)
-    y1 = torch.where(rows, ar_h, -1).amax(-1).clamp_min(0)
-    x0 = torch.where(cols, ar_w, W).amin(-1).clamp_max(W - 1)
-    x1 = torch.where(cols, ar_w, -1).amax(-1).clamp_min(0)
-    span = torch.stack([torch.where(has, y1 - y0, 0).amax(), torch.where(has, x1 - x0, 0).amax()]).tolist()
-    h, w = min(H, span[0] + 1 + 2 * margin), min(W, span[1] + 1 + 2 * margin)
-    if h * w > 0.6 * H * W:
-        return None
-    return h, w, (y0 - margin).clamp(0, H - h), (x0 - margin).clamp(0, W - w)
-
-
 def _edges(
     images: torch.Tensor, silhouette: torch.Tensor | None, method: str, edges: str, threshold: float, band: int
 ) -> torch.Tensor:
@@ -127,19 +107,14 @@ def _edges(
         # only edges near the silhouette are kept: computed on the box around it with band + 2 px more (one
         # size for the batch, each image's at its place), where the dilation, the boundary, each pixel's
         # gradient and its neighbours' are those of the whole image: the same edges, a fraction of the work
-        box = _near_box(sil, band + 2) if method == "sobel" else None
+        box = box_around(sil[:, 0], band + 2, 0.6) if method == "sobel" else None
         if box is not None:
-            h, w, ys, xs = box
-            dev = images.device
-            n = torch.arange(images.shape[0], device=dev)[:, None, None, None]
-            c = torch.arange(images.shape[1], device=dev)[None, :, None, None]
-            ri = (ys[:, None] + torch.arange(h, device=dev))[:, None, :, None]
-            ci = (xs[:, None] + torch.arange(w, device=dev))[:, None, None, :]
-            zero = torch.zeros(1, 1, 1, 1, dtype=torch.long, device=dev)
-            s_part = sil[n, zero, ri, ci]
-            part = (_sobel_edges(to_grey(images[n, c, ri, ci]), threshold) & _morph(s_part, 2 * band + 1, True)) | mask_boundary(s_part)
-            e = torch.zeros(sil.shape, dtype=torch.bool, device=dev)
-            e[n, zero, ri, ci] = part
+            ri, ci = box
+            n = torch.arange(images.shape[0], device=images.device)[:, None, None]
+            s_part = sil[:, 0][n, ri, ci][:, None]
+            grey = to_grey(images[n[..., None], torch.arange(images.shape[1], device=images.device)[:, None, None], ri[:, None], ci[:, None]])
+            e = torch.zeros(sil.shape, dtype=torch.bool, device=sil.device)
+            e[:, 0][n, ri, ci] = ((_sobel_edges(grey, threshold) & _morph(s_part, 2 * band + 1, True)) | mask_boundary(s_part))[:, 0]
             return e
     grey = to_grey(images)
     e = _sobel_edges(grey, threshold) if method == "sobel" else _canny_edges(grey, threshold)

@@ -19,7 +19,7 @@ from torch import nn
 
 from ._checks import as_bool_masks, check_masks
 
-__all__ = ["dilate", "erode", "opening", "closing", "clean_mask", "mask_boundary", "CleanMask"]
+__all__ = ["dilate", "erode", "opening", "closing", "clean_mask", "mask_boundary", "box_around", "CleanMask"]
 
 
 def _pass_1d(x: torch.Tensor, r: int, dim: int, dilation: bool) -> torch.Tensor:
@@ -111,6 +111,32 @@ def mask_boundary(mask: torch.Tensor) -> torch.Tensor:
     inner[..., :, 1:] &= m[..., :, :-1]
     inner[..., :, :-1] &= m[..., :, 1:]
     return m & ~inner
+
+
+def box_around(mask: torch.Tensor, margin: int, share: float) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The box around each image's True pixels of ``mask (N, H, W)``, widened by ``margin``: one size
+    ``(h, w)`` for the batch (the largest span, clamped to the image), each image's box at its own place
+    (shifted into the image; an image without True pixels gets one anywhere).
+
+    Returns the rows ``(N, h, 1)`` and columns ``(N, 1, w)`` that index it, or None when no image has a
+    True pixel or the box is not smaller than ``share`` of the image (the whole image is as cheap).
+    """
+    N, H, W = mask.shape
+    rows, cols = mask.any(-1), mask.any(-2)  # (N, H), (N, W)
+    has = rows.any(-1)
+    if not bool(has.any()):
+        return None
+    ar_h, ar_w = torch.arange(H, device=mask.device), torch.arange(W, device=mask.device)
+    y0 = torch.where(rows, ar_h, H).amin(-1).clamp_max(H - 1)
+    y1 = torch.where(rows, ar_h, -1).amax(-1).clamp_min(0)
+    x0 = torch.where(cols, ar_w, W).amin(-1).clamp_max(W - 1)
+    x1 = torch.where(cols, ar_w, -1).amax(-1).clamp_min(0)
+    span = torch.stack([torch.where(has, y1 - y0, 0).amax(), torch.where(has, x1 - x0, 0).amax()]).tolist()
+    h, w = min(H, span[0] + 1 + 2 * margin), min(W, span[1] + 1 + 2 * margin)
+    if h * w >= share * H * W:
+        return None
+    ys, xs = (y0 - margin).clamp(0, H - h), (x0 - margin).clamp(0, W - w)
+    return (ys[:, None] + ar_h[:h])[:, :, None], (xs[:, None] + ar_w[:w])[:, None, :]
 
 
 class CleanMask(nn.Module):

@@ -135,6 +135,13 @@ def _load():
     return _lib
 
 
+def _required():
+    lib = _load()
+    if lib is None:
+        raise RuntimeError("the native lattice kernel is not available")
+    return lib
+
+
 def available() -> bool:
     """The C kernel is compiled and loaded (built on the first call)."""
     return _load() is not None
@@ -173,9 +180,7 @@ def lattice_overlap_native(
     occluder_depth: torch.Tensor | None = None,
 ) -> Overlap:
     """:func:`~mocap_torch.scores.kernel.lattice_overlap` with ``lookup="nearest"``, by the C kernel: the sums ``(V, P)``."""
-    lib = _load()
-    if lib is None:
-        raise RuntimeError("the native lattice kernel is not available")
+    lib = _required()
     V, L, P = valid.shape
     caps = torch.stack([c.to(torch.float32) for c in capsules]).contiguous()  # (8, V, L, P)
     present = (valid.to(torch.float32) * part_weight.to(torch.float32).view(1, L, 1)).contiguous()
@@ -201,9 +206,7 @@ def lattice_overlap_native(
 def blur_separable_native(x: torch.Tensor, taps: torch.Tensor) -> torch.Tensor:
     """``x (..., H, W)`` CPU float32 blurred by the odd-length ``taps`` along each row, then each
     column, edges replicated (:func:`~mocap_torch.refine.smooth_silhouette`'s two convolutions)."""
-    lib = _load()
-    if lib is None:
-        raise RuntimeError("the native lattice kernel is not available")
+    lib = _required()
     H, W = x.shape[-2:]
     src = x.to(torch.float32).contiguous()
     k = taps.to(torch.float32).contiguous()
@@ -218,9 +221,7 @@ def blur_separable_native(x: torch.Tensor, taps: torch.Tensor) -> torch.Tensor:
 def squared_distance_native(edges: torch.Tensor, radius: int) -> torch.Tensor:
     """:func:`~mocap_torch.observe.distance.squared_distance_truncated` of CPU ``edges (..., H, W)``
     by the C library: the same integers (int32), exactly."""
-    lib = _load()
-    if lib is None:
-        raise RuntimeError("the native lattice kernel is not available")
+    lib = _required()
     H, W = edges.shape[-2:]
     e = edges.to(torch.uint8).contiguous()
     out = torch.empty(e.shape, dtype=torch.int32)
@@ -237,9 +238,7 @@ def block_mean_u8_native(arr, k: int):
     as float32 in [0, 1], by the C library: :func:`~mocap_torch.capture.png._shrink`'s values to the bit."""
     import numpy as np
 
-    lib = _load()
-    if lib is None:
-        raise RuntimeError("the native lattice kernel is not available")
+    lib = _required()
     a = np.ascontiguousarray(arr)
     H, W = a.shape[:2]
     C = a.shape[2] if a.ndim == 3 else 1
