@@ -451,6 +451,26 @@ class BodyModel:
                 out[..., i] = -out[..., i]
         return self.clamp(out)
 
+    def legs_exchanged(self, q: torch.Tensor) -> torch.Tensor:
+        """Poses ``(..., D)`` with the left and right legs' angles exchanged, the rest as it was.
+
+        The ambiguity of a walk's crossing legs: seen from the side, left leg
+        forward and right leg forward cast nearly the same silhouettes. Each
+        side's angles are measured the same way outwards (abduction, twist), so
+        exchanging them mirrors the legs' stance across the body's midplane. The
+        generated bodies' flexion, abduction and knee axes are mirrored between the
+        sides, so those values are exchanged as they are; the twist's axis is the
+        same vertical on both sides, so a mirrored twist changes sign.
+        """
+        out = q.clone()
+        names = self.dof_names
+        for i, n in enumerate(names):
+            if n.startswith("l") and any(j in n for j in ("hip", "knee", "ankle")) and "r" + n[1:] in names:
+                j = names.index("r" + n[1:])
+                sign = -1.0 if n.endswith("twist") else 1.0
+                out[..., i], out[..., j] = sign * q[..., j], sign * q[..., i]
+        return self.clamp(out)
+
     def subtree(self, factor: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """The degrees of freedom and parts of factor ``factor`` and all its descendants (a limb, from its root)."""
         members = {factor}
