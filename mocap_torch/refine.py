@@ -195,6 +195,9 @@ class ShapeFit:
         objective: the fitted objective (per frame, plus the prior) before and after.
         lengths: the segment lengths (m) of the fitted shape (:meth:`~mocap_torch.body.BodyModel.segment_lengths`).
         frames: the capture frames fitted (set by the caller that knows them).
+        height: the body's size before the fit (set by :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
+            ``given_m`` (its stature as given), ``measured_m`` (the silhouettes' height, or None)
+            and ``scaled`` (the factor applied to every length, 1 when none).
     """
 
     shape: dict
@@ -202,6 +205,7 @@ class ShapeFit:
     objective: tuple[float, float]
     lengths: dict
     frames: tuple = ()
+    height: dict = dataclasses.field(default_factory=dict)
 
 
 def fit_shape(

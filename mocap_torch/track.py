@@ -252,13 +252,21 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
         log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", n, "" if n == 1 else "s")
         return {"fitted": False, "seconds": 0.0}
+    # the body's size: a height the user gave is kept; scene.toml's is checked against the silhouettes; none known, measured
+    height = "keep" if b.height is not None else ("check" if capture.scene.subject_height is not None else "measure")
     fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames),
-                                  spread=float(b.shape_spread))
+                                  spread=float(b.shape_spread), height=height)
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)
         return {"fitted": False, "seconds": seconds}
-    record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds)
+    h = fit.height
+    if h.get("measured_m") is not None and h.get("scaled", 1.0) != 1.0:
+        said = f"scene.toml's height gives {h['given_m']:.2f} m" if height == "check" else f"no height was given ({h['given_m']:.2f} m assumed)"
+        (log.warning if height == "check" else log.info)(
+            "body height: the silhouettes show a subject %.2f m tall (the top of their hull); %s: the body is scaled by %.3f "
+            "(set body.height to keep a height)", h["measured_m"], said, h["scaled"])  # fmt: skip
+    record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h)
     lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
     log.info("body shape: fitted on %d frames of the first %d in %.1f s (body_shape.json): %s m", len(fit.frames), n, seconds, lengths)
     return {"fitted": True, **record}

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .body import BodyModel, load_body
+from ._checks import check_choice
+from .body import BodyModel, head_top, load_body
 from .cameras import Cameras
 from .config import TrackSettings, settings as track_settings
 from .filter import FactoredFilter
@@ -210,14 +211,23 @@ class Tracker:
         self._last_joints = None
         self.frames = 0
 
-    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, **fit) -> ShapeFit | None:
+    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", **fit) -> ShapeFit | None:
         """The subject's proportions from the first frames: tracks ``batches`` (frame batches of the
         capture's start), fits the body's shape to ``frames`` of them spread over it, takes it, and resets.
 
         Only frames that at least ``min_cameras`` cameras see count; with fewer
         than 3 such frames nothing is fitted (None). Keywords go to
         :func:`~mocap_torch.refine.fit_shape`. The body keeps its shape unless
-        the fit explains those frames better. With the filter's ``start="backward"`` the
+        the fit explains those frames better.
+
+        ``height``: whether the body's size is first taken from the silhouettes: the top of
+        the visual hull around the estimate (:func:`~mocap_torch.body.head_top`, the second
+        highest over the fitted frames) against the body's :meth:`~mocap_torch.body.BodyModel.stature`.
+        ``"keep"``: never (a height the user gave); ``"check"``: where they differ by more
+        than 10 % (a height a capture's ``scene.toml`` states: a generator may state the
+        first frame's, crouched); ``"measure"``: always (no height known). The body is then
+        scaled (every length and the girth) before the fit; ``ShapeFit.height`` says what was
+        measured and used. With the filter's ``start="backward"`` the
         particles are then tracked back through those batches, from the last to the first,
         and the next :meth:`step` (the first batch again) starts from the estimate at the
         first instead of a search.
@@ -235,7 +245,10 @@ class Tracker:
             self.reset()
             return None
         pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
-        result = fit_shape(self.likelihood, torch.stack([seen[i][1] for i in pick]), [seen[i][0] for i in pick], self.filter.step_size, **fit)
+        poses = torch.stack([seen[i][1] for i in pick])
+        sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
+        result = fit_shape(self.likelihood, sized.pop("poses"), [seen[i][0] for i in pick], self.filter.step_size, **fit)
+        result.height = sized
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
         start = None
@@ -246,6 +259,28 @@ class Tracker:
                 start = self.filter.step(maps).pose
         self.reset(start)
         return result
+
+    def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> dict:
+        """:meth:`calibrate_shape`'s ``height``: the body scaled to the silhouettes' height where ``mode``
+        says so; returns the record, with the ``poses`` (their pelvis height scaled with the body)."""
+        check_choice(mode, ("keep", "check", "measure"), "height")
+        stature = self.body.stature()
+        record = {"poses": poses, "given_m": round(stature, 4), "measured_m": None, "scaled": 1.0}
+        if mode == "keep":
+            return record
+        tx, ty, tz = self.body.position_dofs
+        tops = sorted(t for t in (head_top(m, (float(q[tx]), float(q[ty]))) for m, q in zip(maps, poses)) if t is not None)
+        if len(tops) < 3:
+            return record
+        top = tops[-2]  # the second highest: one frame's stray blob does not decide
+        record["measured_m"] = round(top, 4)
+        r = top / stature
+        if mode == "measure" or abs(r - 1.0) > 0.1:
+            self.body.set_shape({k: v * r for k, v in self.body.shape.items()})
+            poses = poses.clone()
+            poses[:, tz] = poses[:, tz] * r
+            record.update(poses=self.body.clamp(poses), scaled=round(r, 4))
+        return record
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""

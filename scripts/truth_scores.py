@@ -14,7 +14,8 @@ frame's own maps:
 - ``est cm``: the estimate's;
 - ``flip``: the estimate's heading error (degrees, from the hip line), and ``turn``: the
   objective of the estimate refined as the tracker refines it less that of the estimate
-  turned around and refined (positive: the turned pose explains the frame better);
+  turned around and refined (positive: the turned pose explains the frame better), and ``exch``
+  the same for the estimate with its legs exchanged (:meth:`~mocap_torch.body.BodyModel.legs_exchanged`);
 - ``d score``: the fused log score of the truth pose less the estimate's. Positive: the
   scores prefer the truth and the filter did not find it (a search failure);
   negative: the scores prefer the wrong pose (a failure of the scores or the model).
@@ -133,7 +134,7 @@ def main(argv=None) -> int:
         floor = [float(err(q_ik, k).mean()) for k in range(len(frames))]
     if est_shape is not None:
         body.set_shape(est_shape)
-    print(f"{'frame':>5} {'ik cm':>6} {'est cm':>6} {'est LAnk':>8} {'flip':>5} {'turn':>7} {'d score':>8} {'d P':>7} {'d C':>7}")
+    print(f"{'frame':>5} {'ik cm':>6} {'est cm':>6} {'est LAnk':>8} {'flip':>5} {'turn':>7} {'exch':>7} {'d score':>8} {'d P':>7} {'d C':>7}")
     li, ri = names.index("LHip"), names.index("RHip")
 
     def hip_angle(j):
@@ -160,12 +161,12 @@ def main(argv=None) -> int:
         la = names.index("LAnkle")
         je = body.joints(est[k : k + 1])[0, idx]
         flip = abs((hip_angle(je) - hip_angle(tgt[k]) + np.pi) % (2 * np.pi) - np.pi) * 180 / np.pi
-        cands = torch.stack([est[k], body.turned_around(est[k])])
+        cands = torch.stack([est[k], body.turned_around(est[k]), body.legs_exchanged(est[k])])
         r = tracker.filter.settings.refinement
         _, obj = refine_poses(lik, cands, maps, tracker.filter.step_size, r)
-        turn = float(obj[0] - obj[1])
+        turn, exch = float(obj[0] - obj[1]), float(obj[0] - obj[2])
         out.append((floor[k], float(e_est.mean()), d, float(e_est[la])))
-        print(f"{f:5d} {floor[k]:6.1f} {float(e_est.mean()):6.1f} {float(e_est[la]):8.1f} {flip:5.0f} {turn:7.2f} {d:8.2f} {dP:7.2f} {dC:7.2f}")
+        print(f"{f:5d} {floor[k]:6.1f} {float(e_est.mean()):6.1f} {float(e_est[la]):8.1f} {flip:5.0f} {turn:7.2f} {exch:7.2f} {d:8.2f} {dP:7.2f} {dC:7.2f}")
     a = np.array(out)
     bad = a[:, 1] > 10
     if bad.any():

@@ -129,6 +129,30 @@ def test_turned_around():
     assert torch.allclose(kq[lk, 0], kt[rk, 0], atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_legs_exchanged_mirror_the_legs_across_the_body(name):
+    """Each leg takes the other's stance, mirrored across the body's midplane (the twist's sign
+    included); the arms stay, and exchanging twice is the pose itself."""
+    m = load_body(name, dtype=torch.float64)
+    g = torch.Generator().manual_seed(3)
+    q = m.zero_pose(6)
+    legs = [i for i, n in enumerate(m.dof_names) if any(k in n for k in ("hip", "knee", "ankle"))]
+    arms = [i for i, n in enumerate(m.dof_names) if any(k in n for k in ("shoulder", "elbow"))]
+    for i in legs + arms:  # anywhere within the limits; the torso upright at the origin, facing +x
+        q[:, i] = m.lower[i] + torch.rand(6, generator=g, dtype=q.dtype) * (m.upper[i] - m.lower[i])
+    x = m.legs_exchanged(q)
+    assert torch.allclose(m.legs_exchanged(x), q) and torch.equal(x[:, arms], q[:, arms])
+    jq, jx = m.joints(q), m.joints(x)
+    mirror = torch.tensor([1.0, -1.0, 1.0], dtype=q.dtype)  # y -> -y: the midplane is y = 0
+    for side, other in (("L", "R"), ("R", "L")):
+        for joint in ("Hip", "Knee", "Ankle"):
+            a, b = m.joint_names.index(side + joint), m.joint_names.index(other + joint)
+            assert torch.allclose(jx[:, a], jq[:, b] * mirror, atol=1e-6), (side + joint)
+    if arms:
+        w = m.joint_names.index("LWrist")
+        assert torch.allclose(jx[:, w], jq[:, w])
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_matches_cpu():
     m = load_body("full")

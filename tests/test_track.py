@@ -256,3 +256,23 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
     batch = next(iter(capture.frames(start=0, stop=1, masks=True)))
     first = tracker.step(batch.images, batch.masks, batch.present, batch.index)
     assert first.reinitialised and tracker.filter.start_pose is None  # walked in the search's place
+
+
+def test_the_shape_pass_measures_the_subjects_height(scene):
+    """``calibrate_shape(height="check")``: a body 20 % too short is scaled to the silhouettes' height;
+    the true height, within 10 % of them, is left as it was."""
+    from mocap_torch.body import load_body
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+
+    capture = load_capture(scene)
+    true = load_body("paper8", height=capture.scene.subject_height).stature()
+    for height, mode, scaled in ((0.8, "check", True), (1.0, "check", False)):
+        cfg = _cfg(f"capture.path={scene}", f"body.height={capture.scene.subject_height * height}", "likelihood.compile=false")
+        tracker = Tracker.from_config(cfg, capture, background=capture.background())
+        fit = tracker.calibrate_shape(capture.frames(start=0, stop=12, masks=True), frames=4, height=mode, steps=1)
+        h = fit.height
+        assert (h["scaled"] != 1.0) == scaled, (height, mode, h)
+        assert abs(h["measured_m"] - true) < 0.05, h  # the hull's top: the head within a few cm
+        if scaled:
+            assert abs(h["given_m"] * h["scaled"] - true) < 0.05 and abs(tracker.body.shape["trunk"] - h["scaled"]) < 1e-4

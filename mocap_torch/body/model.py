@@ -272,6 +272,12 @@ class BodyModel:
         self._flatten()
         self._standing = self._standing_height()
 
+    def stature(self) -> float:
+        """The body's height standing straight (m): from its soles to the top of its head, as a person is measured."""
+        kin = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device))
+        z, r = kin.axes[0, :, :, 2], kin.radii
+        return float((z + r).max() - (z - r).min())
+
     def _standing_height(self) -> float:
         kin = self.forward(torch.zeros(1, self.D, dtype=self.dtype, device=self.device))
         return -float((kin.axes[0, :, :, 2] - kin.radii).min())

@@ -3,7 +3,8 @@
 A run with ``body.shape=auto`` writes what it fitted (the factors of the
 model's segments and girth, the lengths they give, the frames and the time it
 took); ``body.shape=FILE`` reads it back, so a second run of the same subject
-reuses the measurement.
+reuses the measurement. :func:`head_top` measures the subject's height from
+the silhouettes, which the fit starts from.
 """
 
 from __future__ import annotations
@@ -11,13 +12,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import torch
+
 from ..capture._io import atomic_write_text
 
-__all__ = ["write_shape", "read_shape"]
+__all__ = ["write_shape", "read_shape", "head_top"]
 
 
-def write_shape(path: str | Path, body, frames, objective, seconds: float) -> dict:
-    """Write the body's current shape (factors, lengths) with the fit's frames, objective and time; returns the record."""
+def write_shape(path: str | Path, body, frames, objective, seconds: float, height: dict | None = None) -> dict:
+    """Write the body's current shape (factors, lengths) with the fit's frames, objective and time (and ``height``,
+    :attr:`~mocap_torch.refine.ShapeFit.height`: the size measured before the fit); returns the record."""
     record = {
         "model": body.name,
         "height": body.height,
@@ -27,6 +31,8 @@ def write_shape(path: str | Path, body, frames, objective, seconds: float) -> di
         "objective": [float(x) for x in objective],
         "seconds": float(seconds),
     }
+    if height:
+        record["stature_m"] = {k: v for k, v in height.items() if k != "poses"}
     atomic_write_text(path, json.dumps(record, indent=2))
     return record
 
@@ -46,3 +52,44 @@ def read_shape(path: str | Path, body) -> dict[str, float]:
     except ValueError as e:
         raise ValueError(f"{p}: {e}") from None
     return shape
+
+
+@torch.no_grad()
+def head_top(maps, xy, radius: float = 0.6, step: float = 0.02, dz: float = 0.01, top: float = 2.6, min_points: int = 3) -> float | None:
+    """The height (m above the floor) of the top of the visual hull in a column around ``xy``, or None.
+
+    ``maps``: a frame's :class:`~mocap_torch.scores.FrameMaps`; ``xy``: the
+    subject's place on the floor (the estimate's pelvis). A point is in the
+    hull where every camera that sees the subject (its silhouette area above
+    50 px, its weight not 0) and sees the point has it on the silhouette, and
+    at least two do. The result is the highest level of the column (``radius``
+    around ``xy``, points ``step`` apart across and ``dz`` up) with
+    ``min_points`` hull points, found on a grid three times coarser first and
+    then finely around its top. A standing or walking subject's hull tops out
+    at the head; carved by cameras looking down on it, it over-reaches the head
+    by a few cm at most.
+    """
+    coarse = _hull_top(maps, xy, radius, 3 * step, 3 * dz, 3 * dz, top, 1)
+    if coarse is None:
+        return None
+    return _hull_top(maps, xy, radius, step, dz, max(dz, coarse - 6 * dz), coarse + 6 * dz, min_points)
+
+
+def _hull_top(maps, xy, radius, step, dz, z0, z1, min_points):
+    cams, sil = maps.cameras, maps.silhouette[:, 0] > 0.5  # (V, H, W)
+    dt, dev = maps.silhouette.dtype, maps.silhouette.device
+    V, H, W = sil.shape
+    across = torch.arange(-radius, radius + 1e-9, step, dtype=dt, device=dev)
+    zs = torch.arange(z0, z1 + 1e-9, dz, dtype=dt, device=dev)
+    X, Y, Z = torch.meshgrid(across + float(xy[0]), across + float(xy[1]), zs, indexing="ij")
+    uv, depth = cams.project(torch.stack([X, Y, Z], -1).reshape(-1, 3))  # (N, V, 2), (N, V)
+    u, v = uv[..., 0].round().long(), uv[..., 1].round().long()
+    sees = (u >= 0) & (u < W) & (v >= 0) & (v < H) & (depth > 0.05)
+    on = sil[torch.arange(V, device=dev)[None], v.clamp(0, H - 1), u.clamp(0, W - 1)] & sees
+    judged = maps.silhouette_area > 50
+    if maps.camera_weight is not None:
+        judged = judged & (maps.camera_weight > 0)
+    inside = (on | ~sees | ~judged[None]).all(1) & ((on & judged[None]).sum(1) >= 2)
+    count = inside.reshape(X.shape).sum((0, 1))  # points per level
+    levels = torch.nonzero(count >= min_points)
+    return float(zs[levels.max()]) if levels.numel() else None

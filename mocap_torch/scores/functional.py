@@ -96,7 +96,15 @@ PIXEL_FORMS = ("paper", "iou", "xor")
 
 
 def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False, form: str = "paper") -> torch.Tensor:
-    """P from the overlap sums, ``N = A + S - 2 I`` (clamped at 0): the pixels in one of model and silhouette but not both.
+    """P from the overlap sums, ``N = A + S - 2 I``: the pixels in one of model and silhouette but not both.
+
+    ``I`` is first clamped to at most ``A`` and ``S``: the lattice's estimate of it
+    counts each point's whole cell, so a model wider than the silhouette and lying
+    on it overestimates ``I``, past the silhouette's own area. Unclamped, ``N``
+    then fell to 0 and the paper's ``P = I / (N + 1)`` to ``I`` itself: on the
+    accuracy suite a pose with its legs folded into one camera's silhouette scored
+    P = 1410 there (``I`` 1411 px against ``S`` 1235), against 3-4 for the truth's
+    pose, thousands of log units above it at ``T_P = 0.3``.
 
     Args:
         inter: ``I``, model area on the silhouette, pixels.
@@ -107,7 +115,8 @@ def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.
             ``"xor"``: ``-N / 100``, the mismatched pixels (hundreds), each pixel of every
             camera counting the same however large the silhouette.
     """
-    N = (area + silhouette_area - 2.0 * inter).clamp_min(0.0)
+    inter = torch.minimum(inter, torch.minimum(area, silhouette_area))
+    N = area + silhouette_area - 2.0 * inter
     if iou or form == "iou":
         return inter / (inter + N + 1.0)
     if form == "xor":
