@@ -253,3 +253,19 @@ def test_known_obstacles_hide_model_points(frame):
     p_full = lik.scores(q, maps)["P"][0, 0]
     assert p_hidden < p_known
     assert abs(float(p_known - p_full)) < abs(float(p_hidden - p_full))
+
+
+def test_an_overcounted_intersection_is_held_to_the_areas():
+    """The lattice's I can pass the silhouette's area S (each point counts its whole cell); P then takes
+    I = S and N = A - S, instead of N = 0 and P = I (the accuracy suite's folded legs: I 1411, S 1235)."""
+    I, A, S = torch.tensor([1410.6]), torch.tensor([1573.5]), torch.tensor([1235.0])
+    assert torch.allclose(pixel_score(I, A, S), S / (A - S + 1.0))
+    assert torch.allclose(pixel_score(I, A, S, iou=True), S / (A + 1.0))
+    assert torch.allclose(pixel_score(I, A, S, form="xor"), -(A - S) / 100.0)
+    # within the areas nothing changes: N = A + S - 2 I
+    I = torch.tensor([900.0])
+    assert torch.allclose(pixel_score(I, A, S), I / (A + S - 2 * I + 1.0))
+    # P never exceeds what exact pixel counts allow: min(A, S) / (|A - S| + 1)
+    g = torch.Generator().manual_seed(0)
+    I, A, S = (torch.rand(1000, generator=g) * 2000 for _ in range(3))
+    assert (pixel_score(I, A, S) <= torch.minimum(A, S) / ((A - S).abs() + 1.0) * (1 + 1e-5)).all()

@@ -61,8 +61,8 @@ def head_top(maps, xy, radius: float = 0.6, step: float = 0.02, dz: float = 0.01
     ``maps``: a frame's :class:`~mocap_torch.scores.FrameMaps`; ``xy``: the
     subject's place on the floor (the estimate's pelvis). A point is in the
     hull where every camera that sees the subject (its silhouette area above
-    50 px, its weight not 0) and sees the point has it on the silhouette, and
-    at least two do. The result is the highest level of the column (``radius``
+    50 px, its weight not 0) and sees the point (in its image, not behind a
+    known obstacle) has it on the silhouette, and at least two do. The result is the highest level of the column (``radius``
     around ``xy``, points ``step`` apart across and ``dz`` up) with
     ``min_points`` hull points, found on a grid three times coarser first and
     then finely around its top. A standing or walking subject's hull tops out
@@ -85,7 +85,10 @@ def _hull_top(maps, xy, radius, step, dz, z0, z1, min_points):
     uv, depth = cams.project(torch.stack([X, Y, Z], -1).reshape(-1, 3))  # (N, V, 2), (N, V)
     u, v = uv[..., 0].round().long(), uv[..., 1].round().long()
     sees = (u >= 0) & (u < W) & (v >= 0) & (v < H) & (depth > 0.05)
-    on = sil[torch.arange(V, device=dev)[None], v.clamp(0, H - 1), u.clamp(0, W - 1)] & sees
+    cam, v, u = torch.arange(V, device=dev)[None], v.clamp(0, H - 1), u.clamp(0, W - 1)
+    if maps.occluder_depth is not None:  # behind a known obstacle the camera cannot tell
+        sees = sees & (depth < maps.occluder_depth[:, 0][cam, v, u])
+    on = sil[cam, v, u] & sees
     judged = maps.silhouette_area > 50
     if maps.camera_weight is not None:
         judged = judged & (maps.camera_weight > 0)

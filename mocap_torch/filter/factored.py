@@ -126,8 +126,6 @@ class FilterSettings:
     turn_every: int = 10
     turn_margin: float = 5.0
     start: str = "search"
-    exchange_legs: bool = False
-    exchange_margin: float = 2.0
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
@@ -157,7 +155,7 @@ class FilterSettings:
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
             check_positive(getattr(self, k), k)
-        for k in ("predict_gain", "lost_fit", "min_silhouette", "turn_margin", "exchange_margin"):
+        for k in ("predict_gain", "lost_fit", "min_silhouette", "turn_margin"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ValueError(f"{k} must be >= 0, got {v!r}")
@@ -438,17 +436,9 @@ class FactoredFilter:
             with torch.no_grad():
                 return pose, q, float(self.likelihood.objective(pose[None], maps, displacement=disp)[0])
         cands = pose[None] if r.mode == "estimate" else torch.cat([pose[None], q[torch.topk(lw, min(r.k, lw.numel())).indices]])
-        exchange = self.settings.exchange_legs
-        if exchange:  # the estimate with its legs exchanged, refined beside it (the crossing legs of a walk)
-            cands = torch.cat([cands, self.body.legs_exchanged(pose)[None]])
         prev = self.history[-1] if self.history else None
         refined, obj = refine_poses(self.likelihood, cands, maps, self.step_size, r, previous=prev, displacement=disp)
-        if exchange:
-            i = int(obj[:-1].argmin())
-            if float(obj[-1]) < float(obj[i]) - self.settings.exchange_margin:  # the exchanged legs explain the frame better
-                best = refined[-1]
-                return best, self.body.clamp(self.body.legs_exchanged(q) + (best - cands[-1])), float(obj[-1])
-        i = int(obj.argmin()) if not exchange else i
+        i = int(obj.argmin())
         best = refined[i]
         return best, self.body.clamp(q + (best - pose)), float(obj[i])  # the particles follow the estimate
 
