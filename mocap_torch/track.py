@@ -262,10 +262,10 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         return {"fitted": False, "seconds": seconds}
     h = fit.height
     if h.get("measured_m") is not None and h.get("scaled", 1.0) != 1.0:
-        said = f"scene.toml's height gives {h['given_m']:.2f} m" if height == "check" else f"no height was given ({h['given_m']:.2f} m assumed)"
+        said = f"scene.toml says {capture.scene.subject_height:.2f} m" if height == "check" else "no height was given"
         (log.warning if height == "check" else log.info)(
-            "body height: the silhouettes show a subject %.2f m tall (the top of their hull); %s: the body is scaled by %.3f "
-            "(set body.height to keep a height)", h["measured_m"], said, h["scaled"])  # fmt: skip
+            "body height: the silhouettes show a subject %.2f m tall (the top of their hull); %s (a body %.2f m tall): "
+            "the body is scaled by %.3f (set body.height to keep a height)", h["measured_m"], said, h["given_m"], h["scaled"])  # fmt: skip
     record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h)
     lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
     log.info("body shape: fitted on %d frames of the first %d in %.1f s (body_shape.json): %s m", len(fit.frames), n, seconds, lengths)

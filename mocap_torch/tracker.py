@@ -275,6 +275,8 @@ class Tracker:
         top = tops[-2]  # the second highest: one frame's stray blob does not decide
         record["measured_m"] = round(top, 4)
         r = top / stature
+        if not 0.6 <= r <= 1.6:  # not a person's proportions of the body's: the hull is wrong, not the body
+            return record
         if mode == "measure" or abs(r - 1.0) > 0.1:
             self.body.set_shape({k: v * r for k, v in self.body.shape.items()})
             poses = poses.clone()

@@ -58,6 +58,9 @@ def test_outputs(tracked):
     shape = json.loads((out / "body_shape.json").read_text())
     assert info["body_shape"]["fitted"] and shape["model"] == "paper8" and len(shape["frames"]) >= 3
     assert 0.8 <= shape["shape"]["thigh"] == shape["shape"]["shin"] <= 1.2 and info["stage_s"]["body_shape"] > 0
+    # scene.toml's height checked against the silhouettes' (the hull's top): right, so kept
+    h = shape["stature_m"]
+    assert h["scaled"] == 1.0 and abs(h["measured_m"] - h["given_m"]) < 0.1 * h["given_m"], h
     states = (out / "states.csv").read_text().splitlines()
     assert len(states) == FRAMES + 1 and states[0].endswith("flag,spread_cm,spread_max_cm,spread_max_joint,trajectory")
     assert all(r.endswith(",raw") for r in states[1:])  # output.smooth=none: trajectory.trc as tracked

@@ -101,7 +101,9 @@ class FilterSettings:
             the end of that pass tracked back, frame by frame, to the first frame; the estimate
             there takes the search's place at the first frame, walked as the search's pose is).
             A subject's facing is clearest once they walk, and the search's pick at a still
-            start is close to a coin toss (see the README).
+            start is close to a coin toss. ``backward`` is the default: over two draws of the
+            accuracy suite it lowered the full body's MPJPE from 180 to 163 mm (and 146 to 139
+            on paper8's scenes), see the README.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -125,7 +127,7 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
-    start: str = "search"
+    start: str = "backward"
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
