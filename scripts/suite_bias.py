@@ -16,7 +16,13 @@ capture from the label's ``suite.json``), over the frames tracked:
   truth (its hip line seen from above: a front/back confusion), and ``away0`` whether
   it did so on the first frame (the search's pick).
 
-Under each label's means: over the frames where the truth's Pelvis stands (slower than
+Under each label's means, the held-out frames pooled by kind, each kind's share of the
+frames and of the summed LAnkle error: ``away`` (facing away, as above), ``exchanged``
+(the ankles nearer the truth exchanged, by 10 cm over both), ``one leg`` (one ankle
+within 15 cm, the other nearer the first's truth than its own by 10 cm: both legs on
+one), ``off`` (an ankle more than 15 cm off otherwise) and ``on`` (both within 15 cm).
+
+Then, over the frames where the truth's Pelvis stands (slower than
 0.1 m/s over 5 frames), how often the estimate's moves faster than 0.3 and 0.6 m/s over
 the same 5 frames (the jitter that O's rule, ``filter.turn_speed``, may read as walking).
 """
@@ -70,6 +76,14 @@ def run_bias(run: Path, truth_path: Path) -> dict | None:
     facing = lambda x: np.arctan2(*(x[:, lh, :2] - x[:, rh, :2]).T[::-1])  # noqa: E731  the hip line's direction
     off = np.abs(np.remainder(facing(e) - facing(g) + np.pi, 2 * np.pi) - np.pi)
     out["away"], out["away0"] = float(np.mean(off > np.pi / 2)), bool(off[0] > np.pi / 2)
+    # each frame's kind (the first that holds): away, exchanged, one leg, off, on
+    d = lambda a, b: np.linalg.norm(e[:, a] - g[:, b], axis=-1)  # noqa: E731
+    lae, rae = d(la, la), d(ra, ra)
+    one = ((d(la, ra) < lae - 0.1) & (rae < 0.15)) | ((d(ra, la) < rae - 0.1) & (lae < 0.15))
+    out["kinds"] = np.select(
+        [off > np.pi / 2, swapped < same - 0.1, one, np.maximum(lae, rae) > 0.15], ["away", "exchanged", "one leg", "off"], "on"
+    )
+    out["lankle"] = lae
     lag = 5  # O's displacement lag (filter.orientation_lag)
     speed = lambda x: np.linalg.norm(x[lag:, p, :2] - x[:-lag, p, :2], axis=-1) * est.rate / lag  # noqa: E731
     still = speed(g) < 0.1
@@ -106,6 +120,10 @@ def main(argv=None) -> int:
                     f"{np.mean([r['swap'] for r in sel]):6.2f} {np.mean([r['lost'] for r in sel]):6.2f} "
                     f"{np.mean([r['away'] for r in sel]):6.2f} {sum(r['away0'] for r in sel):3d}/{len(sel)}"
                 )
+                kinds, la_err = np.concatenate([r["kinds"] for r in sel]), np.concatenate([r["lankle"] for r in sel])
+                print("  frames by kind (share of the frames / of the summed LAnkle error): " + ", ".join(
+                    f"{k} {100 * np.mean(kinds == k):.0f} / {100 * la_err[kinds == k].sum() / la_err.sum():.0f} %"
+                    for k in ("away", "exchanged", "one leg", "off", "on")))  # fmt: skip
                 v = np.concatenate([r["still_speeds"] for r in sel])
                 if v.size:
                     print(f"  the estimate's speed while the truth stands ({v.size} frames): > 0.3 m/s on {100 * np.mean(v > 0.3):.0f} %, > 0.6 m/s on {100 * np.mean(v > 0.6):.0f} %")

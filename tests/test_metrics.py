@@ -125,6 +125,10 @@ def test_suite_bias_counts_the_frames_facing_away(tmp_path):
     assert r["away"] == pytest.approx(5 / F)
     assert r["away0"] is True
     assert r["swap"] >= 1 / F  # frame 7's legs (and the turned frames') nearer the truth exchanged
+    # each frame's kind: the turned ones away, frame 7 exchanged, the rest on the truth
+    kinds = r["kinds"]
+    assert np.flatnonzero(kinds == "away").tolist() == [0, 3, 4, 5, 11] and kinds[7] == "exchanged"
+    assert (np.delete(kinds, [0, 3, 4, 5, 7, 11]) == "on").all()
     # the truth walks 1 m in 20 frames at 30 fps: it never stands, so no jitter is measured
     assert r["still_speeds"].size == 0
     # standing, with the estimate's pelvis 15 cm aside on one frame: 0.9 m/s over the 5 frames around it

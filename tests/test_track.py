@@ -262,20 +262,35 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
 
 
 def test_the_shape_pass_measures_the_subjects_height(scene):
-    """``calibrate_shape(height="check")``: a body 20 % too short is scaled to the silhouettes' height;
-    the true height, within 10 % of them, is left as it was."""
+    """The shape pass's height (``Tracker._measure_height``, on four frames' maps with the truth's place):
+    a body 20 % too short is scaled to the silhouettes' height by ``measure`` and ``check``, left by
+    ``keep``; the true height is left by ``check`` (within 10 %) and rescaled only slightly by ``measure``."""
+    import torch
+
     from mocap_torch.body import load_body
     from mocap_torch.capture import load_capture
     from mocap_torch.tracker import Tracker
 
     capture = load_capture(scene)
+    truth = capture.ground_truth
     true = load_body("paper8", height=capture.scene.subject_height).stature()
-    for height, mode, scaled in ((0.8, "check", True), (1.0, "check", False)):
+    cases = ((0.8, "measure", True), (0.8, "check", True), (0.8, "keep", False), (1.0, "check", False), (1.0, "measure", True))
+    for height, mode, scaled in cases:
         cfg = _cfg(f"capture.path={scene}", f"body.height={capture.scene.subject_height * height}", "likelihood.compile=false")
         tracker = Tracker.from_config(cfg, capture, background=capture.background())
-        fit = tracker.calibrate_shape(capture.frames(start=0, stop=12, masks=True), frames=4, height=mode, steps=1)
-        h = fit.height
+        maps, poses = [], []
+        for b in capture.frames(start=0, stop=40, step=10, masks=True):
+            maps.append(tracker.maps(b.images, b.masks, b.present, b.index))
+            q = tracker.body.zero_pose(1)[0]
+            tx, ty, _ = tracker.body.position_dofs
+            q[tx], q[ty] = (float(v) for v in truth.xyz[b.index, list(truth.names).index("Pelvis"), :2])
+            poses.append(q)
+        h = tracker._measure_height(torch.stack(poses), maps, mode)
         assert (h["scaled"] != 1.0) == scaled, (height, mode, h)
-        assert abs(h["measured_m"] - true) < 0.05, h  # the hull's top: the head within a few cm
+        if mode != "keep":
+            assert abs(h["measured_m"] - true) < 0.05, h  # the hull's top: the head within a few cm
         if scaled:
-            assert abs(h["given_m"] * h["scaled"] - true) < 0.05 and abs(tracker.body.shape["trunk"] - h["scaled"]) < 1e-4
+            assert abs(tracker.body.stature() - true) < 0.05 and abs(tracker.body.shape["trunk"] - h["scaled"]) < 1e-4, h
+            assert torch.allclose(h["poses"][:, 2], torch.stack(poses)[:, 2] * h["scaled"], rtol=1e-3)  # the pelvis height scaled with the body
+        else:
+            assert tracker.body.shape["trunk"] == 1.0
