@@ -123,6 +123,7 @@ _LATER_KEYS = {
     ("likelihood", "native"): False,  # the C kernel: the same sums to float32 rounding, but a run's particles then drift apart
     ("likelihood", "keypoint_sigma"): 0.05, ("likelihood", "keypoint_mirror"): True, ("temperatures", "K"): 0.5,  # K off: they mean nothing
     ("body", "shape_spread"): 0.2,  # the shape fit's bound, fixed before it was an option
+    ("likelihood", "p_max"): None,  # the paper's P uncapped
 }  # fmt: skip
 # the keys that mean nothing while such a key is at that value: left out with it
 _DEPENDENT = {

@@ -95,7 +95,9 @@ def gather_nearest(image: torch.Tensor, x: torch.Tensor, y: torch.Tensor, camera
 PIXEL_FORMS = ("paper", "iou", "xor")
 
 
-def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False, form: str = "paper") -> torch.Tensor:
+def pixel_score(
+    inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor, iou: bool = False, form: str = "paper", p_max: float | None = None
+) -> torch.Tensor:
     """P from the overlap sums, ``N = A + S - 2 I``: the pixels in one of model and silhouette but not both.
 
     ``I`` is first clamped to at most ``A`` and ``S``: the lattice's estimate of it
@@ -114,6 +116,11 @@ def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.
         form: ``"paper"``: ``I / (N + 1)``, the paper's; ``"iou"``: ``I / (I + N + 1)``;
             ``"xor"``: ``-N / 100``, the mismatched pixels (hundreds), each pixel of every
             camera counting the same however large the silhouette.
+        p_max: the paper's form capped at this (None: not capped). Even held to the areas,
+            the lattice's ``N`` is a difference of estimates and can come near 0 where the
+            model's area matches the silhouette's: ``I / (N + 1)`` then grows to hundreds in
+            that one camera (111 on the suite's S1, against 0.6-1.9 in the other three,
+            where the truth's pose scored 2.7-8.1 in all four).
     """
     inter = torch.minimum(inter, torch.minimum(area, silhouette_area))
     N = area + silhouette_area - 2.0 * inter
@@ -121,7 +128,8 @@ def pixel_score(inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.
         return inter / (inter + N + 1.0)
     if form == "xor":
         return -N / 100.0
-    return inter / (N + 1.0)
+    p = inter / (N + 1.0)
+    return p if p_max is None else p.clamp_max(p_max)
 
 
 def chamfer_score(distance_sum: torch.Tensor, count: torch.Tensor, min_count: float = 1.0) -> torch.Tensor:

@@ -83,6 +83,8 @@ class LikelihoodSettings:
             (``FrameMaps.occluder_depth``).
         p_form: the form of P (:func:`~mocap_torch.scores.functional.pixel_score`):
             ``"paper"`` ``I / (N + 1)``, ``"iou"``, or ``"xor"`` (the mismatched pixels).
+        p_max: the paper's P capped at this per camera (None: not capped): the lattice's
+            estimate of ``N`` can come near 0 and P grow without bound in one camera.
         chunk: particles per kernel call on the sample path; more are scored
             in blocks of this many, whose per-point buffers stay in the caches
             (in one call, 4,000 particles ran about 25 % slower per particle
@@ -106,6 +108,7 @@ class LikelihoodSettings:
     union: bool = True
     occluders: bool = True
     p_form: str = "paper"
+    p_max: float | None = 10.0
     chunk: int = 1024
     keypoint_sigma: float = 0.05
     keypoint_mirror: bool = True
@@ -121,6 +124,8 @@ class LikelihoodSettings:
             check_positive(getattr(self, k), k, integer=True)
         check_positive(self.sigma, "sigma")
         check_positive(self.keypoint_sigma, "keypoint_sigma")
+        if self.p_max is not None:
+            check_positive(self.p_max, "p_max")
 
     @property
     def selected(self) -> tuple[str, ...]:
@@ -212,7 +217,7 @@ class Likelihood(nn.Module):
         self.body = body
         self.selected = self.settings.selected
         T = self.settings.temperatures
-        self.P, self.C, self.O = PixelScore(T.P, self.settings.p_form), ChamferScore(T.C), OrientationScore(T.O)
+        self.P, self.C, self.O = PixelScore(T.P, self.settings.p_form, self.settings.p_max), ChamferScore(T.C), OrientationScore(T.O)
         self.K = KeypointScore(T.K, self.settings.keypoint_sigma)
         self._joint_weights: dict = {}
         self._joint_dofs: torch.Tensor | None = None
@@ -442,7 +447,7 @@ class Likelihood(nn.Module):
         Keywords go to :meth:`overlap`.
         """
         o = self.overlap(q, maps, **kw)
-        p = pixel_score(o.inter, o.area, maps.silhouette_area, iou=iou)
+        p = pixel_score(o.inter, o.area, maps.silhouette_area, iou=iou, p_max=self.settings.p_max)
         if maps.camera_weight is not None:
             p = p * maps.camera_weight.to(p.dtype)
         return p
@@ -537,7 +542,7 @@ class Likelihood(nn.Module):
             )  # fmt: skip
             cw = torch.ones(len(maps.cameras), dtype=q.dtype, device=q.device) if maps.camera_weight is None else maps.camera_weight.to(q.dtype)
             if pixel:
-                p = pixel_score(o.inter, o.area, maps.silhouette_area[:, None], form=p_form or s.p_form)
+                p = pixel_score(o.inter, o.area, maps.silhouette_area[:, None], form=p_form or s.p_form, p_max=s.p_max)
                 total = total + (p * cw[:, None]).sum(0) / T["P"]
             if chamfer:
                 total = total + (self.C(o.distance_sum, o.count) * cw[:, None]).sum(0) / T["C"]

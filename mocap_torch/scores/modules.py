@@ -31,16 +31,16 @@ class _Tempered(nn.Module):
 class PixelScore(_Tempered):
     """P = I / (N + 1) per camera from the overlap sums (or another ``form``); see :func:`~mocap_torch.scores.functional.pixel_score`."""
 
-    def __init__(self, temperature: float, form: str = "paper"):
+    def __init__(self, temperature: float, form: str = "paper", p_max: float | None = None):
         super().__init__(temperature)
         check_choice(form, PIXEL_FORMS, "form")
-        self.form = form
+        self.form, self.p_max = form, p_max
 
     def forward(self, inter: torch.Tensor, area: torch.Tensor, silhouette_area: torch.Tensor) -> torch.Tensor:
-        return pixel_score(inter, area, silhouette_area, form=self.form)
+        return pixel_score(inter, area, silhouette_area, form=self.form, p_max=self.p_max)
 
     def extra_repr(self) -> str:
-        return f"temperature={self.temperature}, form={self.form!r}"
+        return f"temperature={self.temperature}, form={self.form!r}, p_max={self.p_max}"
 
 
 class ChamferScore(_Tempered):
