@@ -269,3 +269,21 @@ def test_an_overcounted_intersection_is_held_to_the_areas():
     g = torch.Generator().manual_seed(0)
     I, A, S = (torch.rand(1000, generator=g) * 2000 for _ in range(3))
     assert (pixel_score(I, A, S) <= torch.minimum(A, S) / ((A - S).abs() + 1.0) * (1 + 1e-5)).all()
+
+
+def test_p_is_capped_in_each_camera():
+    """``p_max``: where N comes near 0 (S1: I = S = 1033, A = 1041, N = 8) the paper's P would be 111 in
+    that camera; capped, it is ``p_max`` (the default 10), and P below the cap is as it was."""
+    from mocap_torch.scores import LikelihoodSettings
+    from mocap_torch.scores.modules import PixelScore
+
+    I, A, S = torch.tensor([1039.2, 800.0]), torch.tensor([1041.3, 1000.0]), torch.tensor([1033.0, 1033.0])
+    free = pixel_score(I, A, S)
+    assert float(free[0]) == pytest.approx(1033.0 / 9.3, rel=1e-3)
+    capped = pixel_score(I, A, S, p_max=10.0)
+    assert float(capped[0]) == 10.0 and float(capped[1]) == pytest.approx(float(free[1]))
+    assert LikelihoodSettings().p_max == 10.0
+    assert torch.equal(PixelScore(0.3, "paper", 10.0)(I, A, S), capped)
+    assert torch.equal(pixel_score(I, A, S, form="xor", p_max=10.0), pixel_score(I, A, S, form="xor"))  # the fit's form: not capped
+    with pytest.raises(ValueError, match="p_max"):
+        LikelihoodSettings(p_max=0.0)
