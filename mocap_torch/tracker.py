@@ -246,8 +246,8 @@ class Tracker:
             return None
         pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
         poses = torch.stack([seen[i][1] for i in pick])
-        sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
-        result = fit_shape(self.likelihood, sized.pop("poses"), [seen[i][0] for i in pick], self.filter.step_size, **fit)
+        poses, sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
+        result = fit_shape(self.likelihood, poses, [seen[i][0] for i in pick], self.filter.step_size, **fit)
         result.height = sized
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
@@ -260,29 +260,30 @@ class Tracker:
         self.reset(start)
         return result
 
-    def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> dict:
+    def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> tuple[torch.Tensor, dict]:
         """:meth:`calibrate_shape`'s ``height``: the body scaled to the silhouettes' height where ``mode``
-        says so; returns the record, with the ``poses`` (their pelvis height scaled with the body)."""
+        says so; returns the ``poses`` (their pelvis height scaled with the body) and the record."""
         check_choice(mode, ("keep", "check", "measure"), "height")
         stature = self.body.stature()
-        record = {"poses": poses, "given_m": round(stature, 4), "measured_m": None, "scaled": 1.0}
+        record = {"given_m": round(stature, 4), "measured_m": None, "scaled": 1.0}
         if mode == "keep":
-            return record
+            return poses, record
         tx, ty, tz = self.body.position_dofs
         tops = sorted(t for t in (head_top(m, (float(q[tx]), float(q[ty]))) for m, q in zip(maps, poses)) if t is not None)
         if len(tops) < 3:
-            return record
+            return poses, record
         top = tops[-2]  # the second highest: one frame's stray blob does not decide
         record["measured_m"] = round(top, 4)
         r = top / stature
         if not 0.6 <= r <= 1.6:  # not a person's proportions of the body's: the hull is wrong, not the body
-            return record
+            return poses, record
         if mode == "measure" or abs(r - 1.0) > 0.1:
             self.body.set_shape({k: v * r for k, v in self.body.shape.items()})
             poses = poses.clone()
             poses[:, tz] = poses[:, tz] * r
-            record.update(poses=self.body.clamp(poses), scaled=round(r, 4))
-        return record
+            poses = self.body.clamp(poses)
+            record["scaled"] = round(r, 4)
+        return poses, record
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""

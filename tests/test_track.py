@@ -285,12 +285,12 @@ def test_the_shape_pass_measures_the_subjects_height(scene):
             tx, ty, _ = tracker.body.position_dofs
             q[tx], q[ty] = (float(v) for v in truth.xyz[b.index, list(truth.names).index("Pelvis"), :2])
             poses.append(q)
-        h = tracker._measure_height(torch.stack(poses), maps, mode)
+        sized, h = tracker._measure_height(torch.stack(poses), maps, mode)
         assert (h["scaled"] != 1.0) == scaled, (height, mode, h)
         if mode != "keep":
             assert abs(h["measured_m"] - true) < 0.05, h  # the hull's top: the head within a few cm
         if scaled:
             assert abs(tracker.body.stature() - true) < 0.05 and abs(tracker.body.shape["trunk"] - h["scaled"]) < 1e-4, h
-            assert torch.allclose(h["poses"][:, 2], torch.stack(poses)[:, 2] * h["scaled"], rtol=1e-3)  # the pelvis height scaled with the body
+            assert torch.allclose(sized[:, 2], torch.stack(poses)[:, 2] * h["scaled"], rtol=1e-3)  # the pelvis height scaled with the body
         else:
             assert tracker.body.shape["trunk"] == 1.0

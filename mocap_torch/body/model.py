@@ -438,6 +438,18 @@ class BodyModel:
         """Poses ``(..., D)`` clamped into the joint limits."""
         return torch.maximum(torch.minimum(q, self.upper), self.lower)
 
+    def _sides_exchanged(self, q: torch.Tensor, joints: tuple[str, ...] = (), negated: tuple[str, ...] = ()) -> torch.Tensor:
+        """``q`` with each ``l...`` degree of freedom and its ``r...`` twin exchanged (those naming one of
+        ``joints``; all with none), the ones ending in one of ``negated`` changing sign; not clamped."""
+        out = q.clone()
+        names = self.dof_names
+        for i, n in enumerate(names):
+            if n.startswith("l") and "r" + n[1:] in names and (not joints or any(j in n for j in joints)):
+                j = names.index("r" + n[1:])
+                sign = -1.0 if n.endswith(negated) else 1.0
+                out[..., i], out[..., j] = sign * q[..., j], sign * q[..., i]
+        return out
+
     def turned_around(self, q: torch.Tensor) -> torch.Tensor:
         """Poses ``(..., D)`` turned by 180 degrees about the vertical through the pelvis.
 
@@ -445,14 +457,9 @@ class BodyModel:
         stay roughly where they were in the world; used when the orientation
         pseudo-observation says the subject faces the wrong way.
         """
-        out = q.clone()
+        out = self._sides_exchanged(q)
         out[..., self.heading_dof] = q[..., self.heading_dof] + math.pi
-        names = self.dof_names
-        for i, n in enumerate(names):
-            if n.startswith("l") and "r" + n[1:] in names:
-                j = names.index("r" + n[1:])
-                out[..., i], out[..., j] = q[..., j], q[..., i]
-        for i, n in enumerate(names):
+        for i, n in enumerate(self.dof_names):
             if n.endswith("hip_flex"):
                 out[..., i] = -out[..., i]
         return self.clamp(out)
@@ -461,21 +468,13 @@ class BodyModel:
         """Poses ``(..., D)`` with the left and right legs' angles exchanged, the rest as it was.
 
         The ambiguity of a walk's crossing legs: seen from the side, left leg
-        forward and right leg forward cast nearly the same silhouettes. Each
-        side's angles are measured the same way outwards (abduction, twist), so
-        exchanging them mirrors the legs' stance across the body's midplane. The
-        generated bodies' flexion, abduction and knee axes are mirrored between the
+        forward and right leg forward cast nearly the same silhouettes. Exchanged,
+        the legs' stance is mirrored across the body's midplane. The generated
+        bodies' flexion, abduction, knee and ankle axes are mirrored between the
         sides, so those values are exchanged as they are; the twist's axis is the
         same vertical on both sides, so a mirrored twist changes sign.
         """
-        out = q.clone()
-        names = self.dof_names
-        for i, n in enumerate(names):
-            if n.startswith("l") and any(j in n for j in ("hip", "knee", "ankle")) and "r" + n[1:] in names:
-                j = names.index("r" + n[1:])
-                sign = -1.0 if n.endswith("twist") else 1.0
-                out[..., i], out[..., j] = sign * q[..., j], sign * q[..., i]
-        return self.clamp(out)
+        return self.clamp(self._sides_exchanged(q, joints=("hip", "knee", "ankle"), negated=("twist",)))
 
     def subtree(self, factor: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """The degrees of freedom and parts of factor ``factor`` and all its descendants (a limb, from its root)."""

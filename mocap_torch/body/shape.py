@@ -32,7 +32,7 @@ def write_shape(path: str | Path, body, frames, objective, seconds: float, heigh
         "seconds": float(seconds),
     }
     if height:
-        record["stature_m"] = {k: v for k, v in height.items() if k != "poses"}
+        record["stature_m"] = dict(height)
     atomic_write_text(path, json.dumps(record, indent=2))
     return record
 
