@@ -67,18 +67,16 @@ def run_bias(run: Path, truth_path: Path) -> dict | None:
     be, bg = np.concatenate([b[0] for b in bends]), np.concatenate([b[1] for b in bends])
     out["knee_corr"] = float(np.corrcoef(be, bg)[0, 1]) if be.std() > 1e-9 and bg.std() > 1e-9 else None
     la, ra = names.index("LAnkle"), names.index("RAnkle")
-    same = np.linalg.norm(e[:, la] - g[:, la], axis=-1) + np.linalg.norm(e[:, ra] - g[:, ra], axis=-1)
-    swapped = np.linalg.norm(e[:, la] - g[:, ra], axis=-1) + np.linalg.norm(e[:, ra] - g[:, la], axis=-1)
+    d = lambda a, b: np.linalg.norm(e[:, a] - g[:, b], axis=-1)  # noqa: E731  estimate's joint a against the truth's b
+    lae, rae = d(la, la), d(ra, ra)
+    same, swapped = lae + rae, d(la, ra) + d(ra, la)
     out["swap"] = float(np.mean(swapped < same))
-    worst = np.maximum(np.linalg.norm(e[:, la] - g[:, la], axis=-1), np.linalg.norm(e[:, ra] - g[:, ra], axis=-1))
-    out["lost"] = float(np.mean(worst > 0.30))
+    out["lost"] = float(np.mean(np.maximum(lae, rae) > 0.30))
     lh, rh = names.index("LHip"), names.index("RHip")
     facing = lambda x: np.arctan2(*(x[:, lh, :2] - x[:, rh, :2]).T[::-1])  # noqa: E731  the hip line's direction
     off = np.abs(np.remainder(facing(e) - facing(g) + np.pi, 2 * np.pi) - np.pi)
     out["away"], out["away0"] = float(np.mean(off > np.pi / 2)), bool(off[0] > np.pi / 2)
     # each frame's kind (the first that holds): away, exchanged, one leg, off, on
-    d = lambda a, b: np.linalg.norm(e[:, a] - g[:, b], axis=-1)  # noqa: E731
-    lae, rae = d(la, la), d(ra, ra)
     one = ((d(la, ra) < lae - 0.1) & (rae < 0.15)) | ((d(ra, la) < rae - 0.1) & (lae < 0.15))
     out["kinds"] = np.select(
         [off > np.pi / 2, swapped < same - 0.1, one, np.maximum(lae, rae) > 0.15], ["away", "exchanged", "one leg", "off"], "on"
