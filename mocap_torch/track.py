@@ -22,6 +22,7 @@ signals, resuming and provenance are :mod:`mocap_torch.bookkeeping`.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import logging
 import os
@@ -290,8 +291,10 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     # overlay.mp4's views at the processing size, at most half the recorded one (320x240 for 640x480 cameras, as before)
     video_scale = min(0.5 * reduce, float(s.observe.scale))
     writer = RunWriter(out, tracker.body, capture.fps, o.overlay_every, o.video, o.plots, truth, video_scale, float(getattr(o, "checkpoint_s", 0.0)))
-    # the decoding process starts now: its start-up overlaps with the calibration check and the shape fit
-    decoder = ProcessFrames(capture, start, stop, masks=True, reduce=reduce) if decode == "process" else None
+    # the decoding process starts now: its start-up overlaps with the calibration check, the shape fit and the
+    # first frame, which is read here (a child importing torch took 2-3 s, longer than the check: a 1-frame run
+    # waited 2 s for it)
+    decoder = ProcessFrames(capture, start + 1, stop, masks=True, reduce=reduce) if decode == "process" and stop - start > 1 else None
     try:
         # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
         calib_check = None
@@ -320,8 +323,9 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     t_begin = time.perf_counter()
     interrupted = False
     try:
-        if decoder is not None:
-            stream = (_on(b, device) for b in decoder)
+        if decode == "process":
+            first = capture.frames(start=start, stop=start + 1, device=device, masks=True, reduce=reduce)
+            stream = itertools.chain(first, (_on(b, device) for b in decoder) if decoder is not None else ())
         else:
             stream = capture.frames(start=start, stop=stop, device=device, masks=True, reduce=reduce)
         joints: list = []  # per frame (J, 3), for the checkpoints of trajectory.trc

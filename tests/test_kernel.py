@@ -1,5 +1,6 @@
 """The one P and C kernel against a naive loop over particles, cameras, parts and lattice points."""
 
+import json
 import math
 
 import pytest
@@ -9,7 +10,7 @@ from _synthetic import maps_for, other_body, room_cameras
 from mocap_torch.body import load_body
 from mocap_torch.capture import Obstacle
 from mocap_torch.render.occluders import obstacle_depth
-from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, lattice_overlap, native, pixel_score
+from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, isa, lattice_overlap, native, pixel_score
 
 
 def _lattice(ax, ay, bx, by, r0, r1, n_along, across):
@@ -267,3 +268,32 @@ def test_native_block_mean_is_the_numpy_one(shape, k, monkeypatch):
     ref = _shrink(arr, (shape[1], shape[0]), k)
     assert got.dtype == ref.dtype == np.float32 and got.shape == ref.shape == (shape[0] // k, shape[1] // k, *shape[2:])
     assert np.array_equal(got, ref)
+
+
+# ------------------------------------------------------------------ inductor's instruction-set check, remembered (mocap_torch.scores.isa)
+
+
+@pytest.mark.skipif(isa._key() is None, reason="inductor checks the vector instruction sets on x86-64 Linux only")
+def test_inductors_isa_check_is_remembered(tmp_path, monkeypatch):
+    """The first call checks (inductor's own functions) and writes the answer; a later process
+    (``_done`` reset) reads it and tells inductor; an answer with a failed set, or a value the
+    user set, is left to inductor."""
+    import torch._inductor.config as inductor_config
+
+    monkeypatch.setattr(inductor_config.cpp, "vec_isa_ok", None)  # restored after the test
+    monkeypatch.setattr(isa, "_done", False)
+    assert isa.remember_vec_isa(tmp_path) is False  # checked now
+    files = list((tmp_path / "inductor").glob("vec_isa-*.json"))
+    assert len(files) == 1 and inductor_config.cpp.vec_isa_ok is None
+    answer = json.loads(files[0].read_text())
+    assert answer["all_valid"] == (sorted(answer["reported"]) == sorted(answer["valid"]) and bool(answer["reported"]))
+    assert isa.remember_vec_isa(tmp_path) is None  # once per process
+    monkeypatch.setattr(isa, "_done", False)
+    files[0].write_text(json.dumps({**answer, "all_valid": True}))
+    assert isa.remember_vec_isa(tmp_path) is True and inductor_config.cpp.vec_isa_ok is True
+    for failed, user in ((True, None), (False, False)):  # a set failed; the user's own value
+        monkeypatch.setattr(isa, "_done", False)
+        monkeypatch.setattr(inductor_config.cpp, "vec_isa_ok", user)
+        files[0].write_text(json.dumps({**answer, "all_valid": not failed}))
+        isa.remember_vec_isa(tmp_path)
+        assert inductor_config.cpp.vec_isa_ok is user

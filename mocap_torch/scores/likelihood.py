@@ -29,6 +29,7 @@ from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
 from .functional import PIXEL_FORMS, fuse, pixel_score
+from .isa import remember_vec_isa
 from . import native
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
 from .modules import ChamferScore, KeypointScore, OrientationScore, PixelScore
@@ -228,6 +229,8 @@ class Likelihood(nn.Module):
         # separate compiled stages: fused as one graph, inductor recomputes the
         # kinematics inside the per-point loops, which is slower than apart
         self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl, "keypoints": self._keypoints_impl}
+        if compile and body.device.type == "cpu":
+            remember_vec_isa()  # inductor's check of the CPU, done once per machine instead of once per process
         self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
 
     @property
