@@ -42,7 +42,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 
 from ._checks import check_choice, check_positive
 
@@ -89,6 +88,8 @@ def butterworth(x: np.ndarray, fps: float, cutoff: float = 6.0, order: int = 4, 
     n = padding(order)
     if x.shape[axis] <= n:
         raise ValueError(f"a run of {x.shape[axis]} frames is too short for the zero-lag filter of order {order} (it needs more than {n})")
+    from scipy import signal  # here: 0.7 s of imports, which a run with no smoothing (the default) does not need
+
     sos = signal.butter(int(order) // 2, float(cutoff), btype="low", fs=float(fps), output="sos")
     return signal.sosfiltfilt(sos, x, axis=axis, padtype="odd", padlen=n)
 
