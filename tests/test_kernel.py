@@ -280,20 +280,24 @@ def test_inductors_isa_check_is_remembered(tmp_path, monkeypatch):
     user set, is left to inductor."""
     import torch._inductor.config as inductor_config
 
-    monkeypatch.setattr(inductor_config.cpp, "vec_isa_ok", None)  # restored after the test
-    monkeypatch.setattr(isa, "_done", False)
-    assert isa.remember_vec_isa(tmp_path) is False  # checked now
-    files = list((tmp_path / "inductor").glob("vec_isa-*.json"))
-    assert len(files) == 1 and inductor_config.cpp.vec_isa_ok is None
-    answer = json.loads(files[0].read_text())
-    assert answer["all_valid"] == (sorted(answer["reported"]) == sorted(answer["valid"]) and bool(answer["reported"]))
-    assert isa.remember_vec_isa(tmp_path) is None  # once per process
-    monkeypatch.setattr(isa, "_done", False)
-    files[0].write_text(json.dumps({**answer, "all_valid": True}))
-    assert isa.remember_vec_isa(tmp_path) is True and inductor_config.cpp.vec_isa_ok is True
-    for failed, user in ((True, None), (False, False)):  # a set failed; the user's own value
+    saved = inductor_config.cpp.vec_isa_ok  # restored by hand: monkeypatch's undo deletes (hides) a torch config
+    try:
+        inductor_config.cpp.vec_isa_ok = None
         monkeypatch.setattr(isa, "_done", False)
-        monkeypatch.setattr(inductor_config.cpp, "vec_isa_ok", user)
-        files[0].write_text(json.dumps({**answer, "all_valid": not failed}))
-        isa.remember_vec_isa(tmp_path)
-        assert inductor_config.cpp.vec_isa_ok is user
+        assert isa.remember_vec_isa(tmp_path) is False  # checked now
+        files = list((tmp_path / "inductor").glob("vec_isa-*.json"))
+        assert len(files) == 1 and inductor_config.cpp.vec_isa_ok is None
+        answer = json.loads(files[0].read_text())
+        assert answer["all_valid"] == (sorted(answer["reported"]) == sorted(answer["valid"]) and bool(answer["reported"]))
+        assert isa.remember_vec_isa(tmp_path) is None  # once per process
+        monkeypatch.setattr(isa, "_done", False)
+        files[0].write_text(json.dumps({**answer, "all_valid": True}))
+        assert isa.remember_vec_isa(tmp_path) is True and inductor_config.cpp.vec_isa_ok is True
+        for failed, user in ((True, None), (False, False)):  # a set failed; the user's own value
+            monkeypatch.setattr(isa, "_done", False)
+            inductor_config.cpp.vec_isa_ok = user
+            files[0].write_text(json.dumps({**answer, "all_valid": not failed}))
+            isa.remember_vec_isa(tmp_path)
+            assert inductor_config.cpp.vec_isa_ok is user
+    finally:
+        inductor_config.cpp.vec_isa_ok = saved

@@ -70,7 +70,10 @@ def remember_vec_isa(root: Path | None = None) -> bool | None:
         from torch._inductor import cpu_vec_isa
     except Exception:  # noqa: BLE001 - an inductor of another layout: leave it alone
         return None
-    if inductor_config.cpp.vec_isa_ok is not None:
+    try:
+        if inductor_config.cpp.vec_isa_ok is not None:
+            return None
+    except AttributeError:  # an inductor without the setting (or with it deleted)
         return None
     key = _key()
     if key is None:
