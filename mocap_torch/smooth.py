@@ -88,7 +88,7 @@ def butterworth(x: np.ndarray, fps: float, cutoff: float = 6.0, order: int = 4, 
     n = padding(order)
     if x.shape[axis] <= n:
         raise ValueError(f"a run of {x.shape[axis]} frames is too short for the zero-lag filter of order {order} (it needs more than {n})")
-    from scipy import signal  # here: 0.7 s of imports, which a run with no smoothing (the default) does not need
+    from scipy import signal  # here: about 0.5 s of imports, which a run with no smoothing (the default) does not need
 
     sos = signal.butter(int(order) // 2, float(cutoff), btype="low", fs=float(fps), output="sos")
     return signal.sosfiltfilt(sos, x, axis=axis, padtype="odd", padlen=n)

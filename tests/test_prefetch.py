@@ -72,3 +72,27 @@ def test_started_early_and_closed_unread(scene):
     unread.close()
     unread.close()  # idempotent
     assert not unread.proc.is_alive()
+
+
+def test_a_run_decoded_in_the_child_is_the_threads_run(scene, tmp_path):
+    """``capture.decode=process`` reads the first frame in the tracker's own process and the rest in the
+    child (started at the second): the same frames, in order, so the same trajectory as ``thread``."""
+    import numpy as np
+    from hydra import compose, initialize_config_dir
+
+    from mocap_torch.capture import read_trc
+    from mocap_torch.config import register
+    from mocap_torch.paths import config_dir
+    from mocap_torch.track import run
+
+    register()
+    common = [f"capture.path={scene}", "capture.start=2", "capture.frames=6", "body.shape=none", "output.progress=false", "output.overlay_every=0", "output.plots=false"]
+    out = {}
+    for mode in ("process", "thread"):
+        with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+            cfg = compose(config_name="track", overrides=[*common, f"capture.decode={mode}"])
+        info = run(cfg, tmp_path / mode)
+        assert info["frames"] == 6
+        out[mode] = read_trc(tmp_path / mode / "trajectory.trc")
+    assert list(out["process"].frame_numbers) == list(out["thread"].frame_numbers) == [3, 4, 5, 6, 7, 8]
+    assert np.array_equal(out["process"].xyz, out["thread"].xyz)
