@@ -224,6 +224,10 @@ def bench_tracking(args) -> list[dict]:
                     + ", ".join(f"{r['body_shape_s']:.1f}" for r in runs) + f" s); {runs[0]['reinitialisations']} re-initialisations",
                     flush=True,
                 )
+                print(  # the figure above falls when the 1-frame command gets faster: the wall times themselves
+                    f"      the {runs[0]['frames']}-frame command: " + ", ".join(f"{r['wall_s']:.1f}" for r in runs) + " s of wall time",
+                    flush=True,
+                )
                 print(
                     "      a 1-frame command: " + ", ".join(f"{r['wall_1frame_s']:.1f}" for r in runs) + " s, of which its frame "
                     "(run.json elapsed_s: the search and torch.compile's warm-up from the cache): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
