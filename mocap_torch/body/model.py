@@ -457,11 +457,8 @@ class BodyModel:
         stay roughly where they were in the world; used when the orientation
         pseudo-observation says the subject faces the wrong way.
         """
-        out = self._sides_exchanged(q)
+        out = self._sides_exchanged(q, negated=("hip_flex",))
         out[..., self.heading_dof] = q[..., self.heading_dof] + math.pi
-        for i, n in enumerate(self.dof_names):
-            if n.endswith("hip_flex"):
-                out[..., i] = -out[..., i]
         return self.clamp(out)
 
     def legs_exchanged(self, q: torch.Tensor) -> torch.Tensor:
