@@ -19,7 +19,7 @@ import pytest
 from mocap_torch.capture import read_trc
 from mocap_torch.synth import cached_scene
 
-FRAMES = 45
+FRAMES = 90  # long enough to be killed mid-run once a checkpoint holds 8 frames (the tests' cached 90-frame scene)
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="no SIGKILL")
@@ -35,16 +35,18 @@ def test_sigkill_keeps_a_valid_trajectory(tmp_path):
     reader = threading.Thread(target=lambda: [err.extend(c) for c in iter(lambda: p.stderr.read1(4096), b"")], daemon=True)
     reader.start()
     deadline = time.monotonic() + 240
-    done = 0
+    done = written = 0
     while time.monotonic() < deadline and p.poll() is None:
         counts = [int(n) for n in re.findall(rb"(\d+)/%d \[" % FRAMES, bytes(err))]
         done = max(counts, default=0)
-        if done >= 8:
+        # the checkpoint on disk, whole (written atomically); a fixed wait after the 8th frame raced the run's pace on a loaded machine
+        trc = out / "trajectory.trc"
+        written = read_trc(trc).n_frames if done >= 8 and trc.is_file() else 0
+        if written >= 8:
             break
         time.sleep(0.05)
-    assert p.poll() is None and done >= 8, ("the run ended before it could be killed", bytes(err)[-2000:])
-    time.sleep(1.0)  # past the next checkpoint
-    p.send_signal(signal.SIGKILL)
+    assert p.poll() is None and written >= 8, ("the run ended before it could be killed", done, written, bytes(err)[-2000:])
+    p.send_signal(signal.SIGKILL)  # at any moment: perhaps while the next checkpoint is being written
     assert p.wait(timeout=60) == -signal.SIGKILL
     reader.join(timeout=10)
     assert not (out / "run.json").exists()  # it never got to the end
