@@ -32,10 +32,10 @@ THIGH = 0.43
 SHIN = 0.43
 ANKLE_HEIGHT = 0.07
 HIP_HALF = 0.0875
-TORSO = 0.52  # pelvis (hip centre) to neck
-HEAD = 0.26  # neck to top of head
+TORSO = 0.52  # pelvis (hip centre) to the neck joint (the head's)
+HEAD = 0.26  # neck joint to top of head
 SHOULDER_HALF = 0.19
-SHOULDER_DROP = 0.05  # shoulder below the neck
+SHOULDER_DROP = 0.05  # shoulders (and the Neck marker) below the neck joint
 UPPER_ARM = 0.31
 FOREARM = 0.26
 
@@ -150,7 +150,9 @@ def _torso_parts(b: _Builder, head_link: str, head_base) -> None:
     b.capsule("torso", "pelvis", (0, 0, 0.02), (0, 0, TORSO - 0.06), 0.13, 0.15)
     b.capsule("head", head_link, (head_base[0], head_base[1], head_base[2] + 0.10), (head_base[0], head_base[1], head_base[2] + HEAD - 0.095), 0.085, 0.095)
     b.marker("Pelvis", "pelvis", (0, 0, 0))
-    b.marker("Neck", "pelvis", (0, 0, TORSO))
+    # the format's Neck, "base of the neck, between the shoulders": the midpoint of the shoulder joints
+    # (both generators of the accuracy suite put it there; SHOULDER_DROP above it, it was 5 cm off on every frame)
+    b.marker("Neck", "pelvis", (0, 0, TORSO - SHOULDER_DROP))
     b.marker("Head", head_link, (head_base[0], head_base[1], head_base[2] + HEAD))
 
 

@@ -34,7 +34,8 @@ hips sit on the skin of the hip, wider than our hip joint centres (and, on our
 scenes, 2-4 % of the body's height off in image height), so LHip/RHip count
 half; their mid-point is close to our Pelvis (1-4 % of the height) and counts
 fully. Its shoulders are wider than our shoulder joints: half weight; their
-mid-point is our Neck (1.6-2.5 %). Knees and ankles count fully (4-8 %).
+mid-point is our Neck, the midpoint of our shoulder joints (1.6-2.5 % off, measured
+when our Neck still sat 5 cm above them). Knees and ankles count fully (4-8 %).
 Elbows and wrists are the least sure (10-14 %): half weight. Its nose and ears
 are 10-15 % of the height below our Head (the top of the head), with no offset
 that holds as the head turns: Head is not used.

@@ -219,7 +219,7 @@
   <mocap_capsule name="torso" link="pelvis" start="0 0 0.02" end="0 0 0.46" radius_start="0.13" radius_end="0.15"/>
   <mocap_capsule name="head" link="head" start="0 0 0.1" end="0 0 0.165" radius_start="0.085" radius_end="0.095"/>
   <mocap_marker name="Pelvis" link="pelvis" xyz="0 0 0"/>
-  <mocap_marker name="Neck" link="pelvis" xyz="0 0 0.52"/>
+  <mocap_marker name="Neck" link="pelvis" xyz="0 0 0.47"/>
   <mocap_marker name="Head" link="head" xyz="0 0 0.26"/>
   <mocap_capsule name="LThigh" link="lthigh" start="0 0 -0.02" end="0 0 -0.4" radius_start="0.085" radius_end="0.055"/>
   <mocap_capsule name="LShin" link="lshin" start="0 0 -0.03" end="0 0 -0.4" radius_start="0.055" radius_end="0.04"/>
