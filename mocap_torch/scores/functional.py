@@ -34,7 +34,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-__all__ = ["lookup", "gather_nearest", "pixel_score", "chamfer_score", "orientation_score", "keypoint_score", "fuse"]
+__all__ = ["lookup", "gather_nearest", "pixel_score", "chamfer_score", "orientation_score", "keypoint_score", "floor_score", "fuse"]
 
 
 def _check_map(x: torch.Tensor, name: str) -> None:
@@ -150,6 +150,22 @@ def orientation_score(heading: torch.Tensor, displacement: torch.Tensor | None) 
     direction = torch.atan2(d[1], d[0])
     theta = torch.remainder(heading - direction + math.pi, 2.0 * math.pi) - math.pi
     return -(theta**2) * speed
+
+
+def floor_score(axes: torch.Tensor, radii: torch.Tensor, part_weight: torch.Tensor, scale: float) -> torch.Tensor:
+    """F ``(P,)``, the floor (z = 0) as a pseudo-observation: nobody stands in it.
+
+    Args:
+        axes: ``(P, L, 2, 3)`` the parts' axis end points; ``radii`` ``(L, 2)`` (or ``(P, L, 2)``) their radii.
+        part_weight: ``(L,)`` the parts that take part (a partial body).
+        scale: metres: a part whose lowest point (an end's height less its radius) is ``d``
+            below the floor costs ``(d / scale)^2``.
+
+    ``F = -sum_l w_l relu(-z_l)^2 / scale^2`` in log units, added to the fused log
+    weight as it is (no softmax temperature).
+    """
+    low = (axes[..., 2] - radii).amin(-1)  # (P, L)
+    return -(F.relu(-low) / scale).square().mul(part_weight).sum(-1)
 
 
 def keypoint_score(uv: torch.Tensor, visible: torch.Tensor | None, keypoints: torch.Tensor, scale: torch.Tensor, joint_weight: torch.Tensor | None = None) -> torch.Tensor:

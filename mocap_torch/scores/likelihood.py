@@ -28,7 +28,7 @@ from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import Cameras
 from ..render.raster import project_parts
-from .functional import PIXEL_FORMS, fuse, pixel_score
+from .functional import PIXEL_FORMS, floor_score, fuse, pixel_score
 from .isa import remember_vec_isa
 from . import native
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
@@ -96,6 +96,11 @@ class LikelihoodSettings:
             detection and its mirror (left and right exchanged): BlazePose swapped
             the sides in 3-33 % of its detections on our scenes, so K does not
             tell left from right (P and C cannot either; O and the motion do).
+        floor: the floor (z = 0, the capture format's) as a pseudo-observation
+            (:func:`~mocap_torch.scores.functional.floor_score`): a part whose lowest point
+            is ``d`` metres below it costs ``(d / floor)^2`` log units in the weights, the
+            refinement and the shape fit (None, the default: no floor term, as the paper;
+            on the accuracy suite it helped only where the body is the subject's, see the README).
     """
 
     scores: str = "PCO"
@@ -113,6 +118,7 @@ class LikelihoodSettings:
     chunk: int = 1024
     keypoint_sigma: float = 0.05
     keypoint_mirror: bool = True
+    floor: float | None = None
 
     def __post_init__(self) -> None:
         parse_scores(self.scores)
@@ -125,8 +131,9 @@ class LikelihoodSettings:
             check_positive(getattr(self, k), k, integer=True)
         check_positive(self.sigma, "sigma")
         check_positive(self.keypoint_sigma, "keypoint_sigma")
-        if self.p_max is not None:
-            check_positive(self.p_max, "p_max")
+        for k in ("p_max", "floor"):
+            if getattr(self, k) is not None:
+                check_positive(getattr(self, k), k)
 
     @property
     def selected(self) -> tuple[str, ...]:
@@ -304,7 +311,7 @@ class Likelihood(nn.Module):
         return maps.occluder_depth if self.settings.occluders else None
 
     def _sample_path(self, q, part_weight, maps: FrameMaps):
-        """FK -> projection -> sample lattice -> P and C ``(P, V)``, in blocks of ``chunk`` particles."""
+        """FK -> projection -> sample lattice -> P and C ``(P, V)`` and the part axes, in blocks of ``chunk`` particles."""
         if q.shape[0] > self.settings.chunk:
             # the scores are per particle, so the result is the same
             outs = [self._sample_path(c, part_weight, maps) for c in q.split(self.settings.chunk)]
@@ -313,8 +320,9 @@ class Likelihood(nn.Module):
         if self.settings.lookup == "bilinear":  # for gradients: eager, autograd through the lookups
             kin = self.body(q)
             caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
-            return self._scores_impl(caps, valid, *args)
-        caps, valid = self._project(q, maps.cameras)
+            return (*self._scores_impl(caps, valid, *args), kin.axes)
+        axes = self._run("kinematics", q)  # kept for the floor term
+        caps, valid = self._run("projection", axes, self.body.radii, maps.cameras)
         if self._native_ok(caps, self.settings.lookup):  # the C kernel, timed as the compiled stage it replaces
             t = time.perf_counter() if self.profile else 0.0
             pixel, chamfer = "P" in self.selected, "C" in self.selected
@@ -322,8 +330,8 @@ class Likelihood(nn.Module):
             out = self._pc(o, maps.silhouette_area)
             if self.profile:
                 self._tick("scores", t)
-            return out
-        return self._run("scores", caps, valid, *args)
+            return (*out, axes)
+        return (*self._run("scores", caps, valid, *args), axes)
 
     def _native_ok(self, caps: Capsules, lookup: str) -> bool:
         """The C kernel (:mod:`mocap_torch.scores.native`) computes this call: asked for, and able to."""
@@ -471,11 +479,16 @@ class Likelihood(nn.Module):
         ``use_orientation`` (the torso factor); K when selected and the frame
         has keypoints.
         """
+        return self._scores(q, maps, parts, displacement, use_orientation)[0]
+
+    def _scores(self, q, maps: FrameMaps, parts, displacement, use_orientation) -> tuple[dict[str, torch.Tensor], torch.Tensor | None]:
+        """:meth:`scores`, and the part axes where the sample path computed them (else None)."""
         out: dict[str, torch.Tensor] = {}
+        axes = None
         pixel, chamfer = "P" in self.selected, "C" in self.selected
         if pixel or chamfer:
             if self.settings.path == "samples":
-                p, c = self._sample_path(q, self.part_weight(parts), maps)
+                p, c, axes = self._sample_path(q, self.part_weight(parts), maps)
             else:
                 o = self.overlap(q, maps, parts, chamfer=chamfer)
                 p = self.P(o.inter, o.area, maps.silhouette_area) if pixel else None
@@ -495,7 +508,20 @@ class Likelihood(nn.Module):
                 out["K"] = k
         if "O" in self.selected and use_orientation:
             out["O"] = self.O(q[:, self.body.heading_dof], displacement)
-        return out
+        return out, axes
+
+    def floor(self, q: torch.Tensor, parts=None, *, axes: torch.Tensor | None = None, radii: torch.Tensor | None = None) -> torch.Tensor | None:
+        """F ``(P,)`` of poses ``(P, D)`` (:func:`~mocap_torch.scores.functional.floor_score`), None without ``floor``.
+
+        ``parts`` restricts it to a partial body; ``axes`` and ``radii`` (e.g. of
+        another shape) replace the poses' own.
+        """
+        s = self.settings
+        if s.floor is None:
+            return None
+        if axes is None:
+            axes = self._run("kinematics", q)
+        return floor_score(axes, self.body.radii if radii is None else radii, self.part_weight(parts), s.floor)
 
     def forward(
         self,
@@ -505,11 +531,11 @@ class Likelihood(nn.Module):
         displacement: torch.Tensor | None = None,
         use_orientation: bool = True,
     ) -> torch.Tensor:
-        """Fused log-weight ``(P,)`` of poses ``(P, D)``."""
-        s = self.scores(q, maps, parts, displacement, use_orientation)
-        if not s:
-            return torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
-        return fuse(s, self.temperatures)
+        """Fused log-weight ``(P,)`` of poses ``(P, D)``, plus the floor's :meth:`floor` term."""
+        s, axes = self._scores(q, maps, parts, displacement, use_orientation)
+        lw = fuse(s, self.temperatures) if s else torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
+        f = self.floor(q, parts, axes=axes)
+        return lw if f is None else lw + f
 
     def objective(
         self,
@@ -524,8 +550,8 @@ class Likelihood(nn.Module):
     ) -> torch.Tensor:
         """The fused negative log score ``(P,)`` of each pose on its own, differentiable in the pose and the body's shape.
 
-        ``-(sum over cameras of P / T_P + C / T_C + K / T_K) - O / T_O`` of the selected
-        scores: the log weight of :meth:`forward` before the softmax's
+        ``-(sum over cameras of P / T_P + C / T_C + K / T_K) - O / T_O - F`` of the selected
+        scores and the floor: the log weight of :meth:`forward` before the softmax's
         normalisation over the particles, which a single pose does not have.
         The lookups are bilinear; ``shape (K,)`` replaces the body's
         proportions (:meth:`~mocap_torch.body.BodyModel.forward`),
@@ -554,6 +580,10 @@ class Likelihood(nn.Module):
             total = total + self.keypoints(q, maps, joints=joints).sum(1) / T["K"]
         if "O" in self.selected and use_orientation:
             total = total + self.O(q[:, self.body.heading_dof], displacement) / T["O"]
+        if s.floor is not None:
+            if not (pixel or chamfer):
+                kin = self.body(q, shape=shape)
+            total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
         return -total
 
     def extra_repr(self) -> str:
