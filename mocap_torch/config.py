@@ -36,7 +36,7 @@ from .observe import ObserveSettings
 from .scores import LikelihoodSettings, Temperatures, parse_scores
 from .smooth import SmoothSettings
 
-__all__ = ["TrackConfig", "TrackSettings", "register", "settings", "validate", "ConfigError", "mirror", "DIFFUSION_NODES", "smoothing"]
+__all__ = ["TrackConfig", "TrackSettings", "register", "settings", "validate", "ConfigError", "mirror", "DIFFUSION_NODES", "smoothing", "shape_groups"]
 
 PRESETS = ("home", "occlusion", "open")
 DIFFUSION_NODES = {"adaptive": AdaptiveDiffusion, "static": StaticDiffusion}
@@ -95,6 +95,7 @@ class BodyConfig:
     shape_seconds: float = 2.0  # auto: the first seconds tracked to fit it
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
     shape_spread: float = 0.2  # auto: each fitted factor within 1 +- this of the table's
+    shape_groups: list = field(default_factory=lambda: ["thigh+shin"])  # auto: the segments fitted, e.g. [thigh+shin,trunk]: one factor per group, shared by its "+"-joined segments
 
 
 @dataclass
@@ -192,6 +193,15 @@ def _build(prefix: str, fn, **kw):
         raise ConfigError(f"{prefix}{e}") from None
 
 
+def shape_groups(groups) -> tuple[tuple[str, ...], ...]:
+    """``body.shape_groups`` -> the shape fit's groups: ``["thigh+shin", "trunk"]`` -> ``(("thigh", "shin"), ("trunk",))``."""
+    items = [groups] if isinstance(groups, str) else list(groups)
+    out = tuple(tuple(n.strip() for n in str(g).split("+")) for g in items)
+    if not out or not all(n.isidentifier() for g in out for n in g):
+        raise ValueError(f"body.shape_groups: a list of groups of segment names joined by '+' (e.g. [thigh+shin,trunk]), got {groups!r}")
+    return out
+
+
 def settings(cfg) -> TrackSettings:
     """The settings objects of a composed track config; raises :class:`ConfigError` naming the key of a bad value."""
     body = _node(cfg, "body")
@@ -202,6 +212,7 @@ def settings(cfg) -> TrackSettings:
         _build("", check_positive, value=body["height"], what="body.height")
     _build("body.", check_positive, value=body["shape_seconds"], what="shape_seconds")
     _build("body.", check_positive, value=body["shape_frames"], what="shape_frames", integer=True)
+    _build("", shape_groups, groups=body.get("shape_groups", ["thigh+shin"]))
     if not 0 < float(body.get("shape_spread", 0.2)) < 1:
         raise ConfigError(f"body.shape_spread: must be between 0 and 1 (each factor within 1 +- it), got {body.get('shape_spread')!r}")
     if body["shape"] not in ("auto", "none") and not str(body["shape"]).endswith(".json"):

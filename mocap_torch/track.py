@@ -44,7 +44,7 @@ from .body import read_shape, write_shape
 from .calibcheck import check_capture, frame_indices
 from .capture import Trc, load_capture
 from .capture.prefetch import ProcessFrames, can_spawn
-from .config import ConfigError, TrackSettings, register, smoothing, validate
+from .config import ConfigError, TrackSettings, register, shape_groups, smoothing, validate
 from .errors import CaptureError
 from .metrics import evaluate, summarise
 from .observe import estimate_capture_background, processing_size
@@ -255,8 +255,12 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         return {"fitted": False, "seconds": 0.0}
     # the body's size: a height the user gave is kept; scene.toml's is checked against the silhouettes; none known, measured
     height = "keep" if b.height is not None else ("check" if capture.scene.subject_height is not None else "measure")
+    groups = shape_groups(b.get("shape_groups", ["thigh+shin"]))
+    unknown = sorted({n for g in groups for n in g} - set(tracker.body.shape_names))
+    if unknown:
+        raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
     fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames),
-                                  spread=float(b.shape_spread), height=height)
+                                  spread=float(b.shape_spread), height=height, groups=groups)
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)

@@ -103,6 +103,8 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("observe.edges=everywhere", "near_silhouette"),
         ("capture.preset=moon", "occlusion"),
         ("body.shape_spread=1.5", "shape_spread"),
+        ("body.shape_groups=[thigh+-shin]", "shape_groups"),
+        ("body.shape_groups=[thigh,wing]", "wing not a segment"),
     ]:
         with pytest.raises(ConfigError, match=words):
             run(_cfg(f"capture.path={scene}", override), tmp_path / "x")
@@ -294,3 +296,25 @@ def test_the_shape_pass_measures_the_subjects_height(scene):
             assert torch.allclose(sized[:, 2], torch.stack(poses)[:, 2] * h["scaled"], rtol=1e-3)  # the pelvis height scaled with the body
         else:
             assert tracker.body.shape["trunk"] == 1.0
+
+
+def test_shape_groups_reach_the_fit(tmp_path):
+    """``body.shape_groups`` is what the shape fit is asked to fit (the fit itself: tests/test_shape.py)."""
+    from types import SimpleNamespace
+
+    from mocap_torch.body import load_body
+    from mocap_torch.track import _body_shape
+
+    asked = {}
+
+    def calibrate_shape(batches, **kw):
+        asked.update(kw)
+        return None  # as where the subject is not seen enough: nothing written
+
+    tracker = SimpleNamespace(body=load_body("full"), calibrate_shape=calibrate_shape)
+    capture = SimpleNamespace(fps=30.0, scene=SimpleNamespace(subject_height=None), frames=lambda **kw: iter(()))
+    cfg = _cfg("body=full", "body.shape_groups=[thigh+shin,trunk,upper_arm+forearm]")
+    assert _body_shape(cfg, tracker, capture, 0, 90, "cpu", tmp_path) == {"fitted": False, "seconds": pytest.approx(0.0, abs=1.0)}
+    assert asked["groups"] == (("thigh", "shin"), ("trunk",), ("upper_arm", "forearm"))
+    _body_shape(_cfg("body=full"), tracker, capture, 0, 90, "cpu", tmp_path)
+    assert asked["groups"] == (("thigh", "shin"),)  # the default: the legs alone
