@@ -1,4 +1,4 @@
-"""The paper's scores P (pixels), C (chamfer), O (orientation), the 2D keypoint score K, their one kernel and their softmax fusion."""
+"""The paper's scores P (pixels), C (chamfer), O (orientation), the 2D keypoint score K, the floor term F, their one kernel and their softmax fusion."""
 
 from .functional import chamfer_score, floor_score, fuse, gather_nearest, keypoint_score, lookup, orientation_score, pixel_score
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap

@@ -16,6 +16,9 @@ For one camera and one particle (a candidate pose):
   ``O = -theta^2 * |P_t - P_{t-m}|``, ``theta`` the angle between the
   particle's heading and the subject's displacement over the tracker's last
   ``m`` outputs.
+- **F**, the floor (not the paper's; ``likelihood.floor``, off by default):
+  ``F = -sum_l relu(-z_l)^2 / s^2`` over the parts' lowest points ``z_l``,
+  added to the log weights without a softmax.
 
 Fusion: for each camera and score, ``log softmax(S / T)`` over the particles;
 the log weights add these up over cameras and scores.
