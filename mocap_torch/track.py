@@ -241,15 +241,18 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     b = cfg.body
     if b.shape == "none":
         return None
+    t0 = time.perf_counter()
+    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
     if b.shape != "auto":
         try:
             tracker.body.set_shape(read_shape(os.path.expanduser(str(b.shape)), tracker.body))
         except ValueError as e:
             raise ConfigError(f"body.shape={b.shape}: {e}") from None
         log.info("body shape: read from %s", b.shape)
-        return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths()}
-    t0 = time.perf_counter()
-    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+        # filter.start=backward as with auto: the first seconds tracked there and back, without the fit
+        back = n >= 2 and tracker.start_pass(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce))
+        return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths(),
+                "start_pass": bool(back), "seconds": time.perf_counter() - t0}  # fmt: skip
     if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
         log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", n, "" if n == 1 else "s")
         return {"fitted": False, "seconds": 0.0}

@@ -251,14 +251,34 @@ class Tracker:
         result.height = sized
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
-        start = None
-        if backward:  # from the pass's last state back to its first frame, in the fitted body
-            self.filter.history.clear()
-            self.filter.backward = True
-            for maps in reversed(every[:-1]):
-                start = self.filter.step(maps).pose
-        self.reset(start)
+        self.reset(self._track_back(every) if backward else None)  # from the pass's last state, in the fitted body
         return result
+
+    def start_pass(self, batches) -> bool:
+        """The filter's ``start="backward"`` for a body whose shape is known (``body.shape=FILE``): tracks
+        ``batches`` (the capture's first frames) forwards and back to the first, as :meth:`calibrate_shape`
+        does without the fit, so that the next :meth:`step` (the first batch again) starts from the
+        estimate there instead of a search. Returns whether it did (False: ``start="search"``, or fewer
+        than two batches; the next step searches)."""
+        if self.filter.settings.start != "backward":
+            return False
+        every = []
+        for b in batches:
+            every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
+            self.filter.step(every[-1])
+        start = self._track_back(every)
+        self.reset(start)
+        return start is not None
+
+    def _track_back(self, every: list) -> torch.Tensor | None:
+        """From the filter's state at the last of the frames' maps ``every``, tracked back frame by frame to the
+        first: the estimate there (None for fewer than two frames)."""
+        start = None
+        self.filter.history.clear()
+        self.filter.backward = True
+        for maps in reversed(every[:-1]):
+            start = self.filter.step(maps).pose
+        return start
 
     def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> tuple[torch.Tensor, dict]:
         """:meth:`calibrate_shape`'s ``height``: the body scaled to the silhouettes' height where ``mode``

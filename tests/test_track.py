@@ -318,3 +318,35 @@ def test_shape_groups_reach_the_fit(tmp_path):
     assert asked["groups"] == (("thigh", "shin"), ("trunk",), ("upper_arm", "forearm"))
     _body_shape(_cfg("body=full"), tracker, capture, 0, 90, "cpu", tmp_path)
     assert asked["groups"] == (("thigh", "shin"),)  # the default: the legs alone
+
+
+@pytest.mark.parametrize("start", ["search", "backward"])
+def test_a_shape_from_file_starts_as_a_fitted_one(scene, tmp_path, start):
+    """``body.shape=FILE`` skips the fit, not ``filter.start``: with ``backward`` the first seconds are
+    tracked there and back (Tracker.start_pass) and the first frame starts from the estimate there."""
+    import torch
+
+    from mocap_torch.body import write_shape
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+    from mocap_torch.track import _body_shape
+
+    capture = load_capture(scene)
+    cfg = _cfg(f"capture.path={scene}", f"filter.start={start}", "body.shape_seconds=0.5")
+    tracker = Tracker.from_config(cfg, capture, background=capture.background())
+    shape = tmp_path / "body_shape.json"
+    tracker.body.set_shape({"thigh": 1.04, "shin": 1.04})
+    write_shape(shape, tracker.body, [0], [0.0], 0.0)
+    tracker.body.set_shape({"thigh": 1.0, "shin": 1.0})
+    cfg.body.shape = str(shape)
+    record = _body_shape(cfg, tracker, capture, 0, FRAMES, "cpu", tmp_path)
+    assert record["file"] == str(shape) and not record["fitted"] and tracker.body.shape["thigh"] == pytest.approx(1.04)
+    assert record["start_pass"] == (start == "backward") and tracker.frames == 0 and tracker.filter.particles is None
+    pose = tracker.filter.start_pose
+    if start == "search":
+        assert pose is None
+        return
+    truth = capture.ground_truth
+    pelvis = tracker.body.joints(pose[None].to(tracker.body.dtype))[0, 0]
+    true = torch.as_tensor(truth.xyz[0, list(truth.names).index("Pelvis")], dtype=pelvis.dtype)
+    assert float((pelvis - true).norm()) < 0.15

@@ -95,8 +95,10 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every``.
-        start: how the tracking of a capture starts where the body's shape is fitted to its
-            first seconds (``body.shape=auto``, :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
+        start: how the tracking of a capture starts where its first seconds are tracked before the
+            run: ``body.shape=auto`` (:meth:`~mocap_torch.tracker.Tracker.calibrate_shape`, with the
+            shape fit) or a ``body_shape.json`` (:meth:`~mocap_torch.tracker.Tracker.start_pass`, without);
+            ``body.shape=none`` starts with a search:
             ``"search"`` (its first frame searched for anew) or ``"backward"`` (the particles at
             the end of that pass tracked back, frame by frame, to the first frame; the estimate
             there takes the search's place at the first frame, walked as the search's pose is).
