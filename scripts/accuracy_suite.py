@@ -6,6 +6,7 @@
     python scripts/accuracy_suite.py --label before -- diffusion=static   # overrides for mocap-track after --
     python scripts/accuracy_suite.py --list                        # the scene table, nothing run
     python scripts/accuracy_suite.py --label before --report-only --json suite.json --markdown suite.md
+    python scripts/accuracy_suite.py --body full --label oracle --true-shape     # each subject's true lengths as a body_shape.json
 
 Scenes (:data:`SCENES`): capture folders from the independent generator
 ``../shared/tools/foreign_scene`` (its own renderer, body, cameras and
@@ -650,6 +651,25 @@ def true_segments(trc_path: Path) -> tuple[dict, list[str], np.ndarray]:
     return {k: round(seg[k], 4) for k in keep if k in seg}, list(t.names), t.xyz
 
 
+def true_shape_file(d: dict, body: str, out: Path) -> Path:
+    """``--true-shape``: a ``body_shape.json`` of scene ``d``'s subject for ``body``: each segment's true length
+    (``true_segments_m``) over the table's at the height the tracker takes (``scene.toml``'s), girth 1."""
+    import tomllib
+
+    from mocap_torch.body import load_body
+
+    toml = Path(d["path"]) / "scene.toml"
+    height = tomllib.loads(toml.read_text()).get("subject", {}).get("height") if toml.is_file() else None
+    model = load_body(body, height=height)
+    table = model.segment_lengths()
+    true = {("trunk" if k == "pelvis_to_neck" else k): v for k, v in (d.get("true_segments_m") or {}).items()}
+    shape = {k: true[k] / table[k] for k in table if k in true and k in model.shape_names}
+    path = out / "true_shape" / f"{d['name']}-{body}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"model": model.name, "height": model.height, "shape": shape}, indent=2))
+    return path
+
+
 # --------------------------------------------------------------------------------------------- report
 
 
@@ -833,6 +853,8 @@ def parse(argv: list[str]):
     ap.add_argument("--report-only", action="store_true", help="report the runs already in OUT/<label> (needs --label)")
     ap.add_argument("--json", default=None, help="write the results as JSON here (default OUT/<label>/suite.json)")
     ap.add_argument("--markdown", default=None, help="write the report as Markdown here (default OUT/<label>/suite.md)")
+    ap.add_argument("--true-shape", action="store_true",
+                    help="an oracle: each scene tracked with body.shape=<its subject's true segment lengths over the table's, girth 1> (written beside the runs)")
     args = ap.parse_args(argv)
     args.overrides = extra
     return args
@@ -955,7 +977,8 @@ def main(argv: Optional[list[str]] = None) -> int:
 
         def run(job):
             d, body, run_dir, frames = job
-            code, dt, logf = track(Path(d["path"]), body, run_dir, args.overrides, out / "logs", frames)
+            extra = [f"body.shape={true_shape_file(d, body, out)}"] if args.true_shape else []
+            code, dt, logf = track(Path(d["path"]), body, run_dir, args.overrides + extra, out / "logs", frames)
             status = "ok" if code == 0 else f"FAILED (exit {code}, {logf})"
             print(f"  {run_dir.name:30s} {status} ({dt:.0f} s)", flush=True)
             return run_dir.name, dt
@@ -981,7 +1004,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         if not args.overrides and prev.get("overrides"):
             args.overrides = list(prev["overrides"])
         timings = prev.get("timings") or timings
-    result = build_result(label, args.frames, args.overrides, scenes, runs, bodies, timings)
+    said = args.overrides + (["body.shape=<the true lengths, --true-shape>"] if args.true_shape else [])
+    result = build_result(label, args.frames, said, scenes, runs, bodies, timings)
     if args.report_only and previous.is_file():
         result["git_commit"] = prev.get("git_commit", result["git_commit"])
         result["created"] = prev.get("created", result["created"])

@@ -212,6 +212,25 @@ def test_command_line(suite):
     assert suite.main(["--body", "paper9", "--list"]) == 2
 
 
+def test_true_shape_file_holds_the_truths_lengths(suite, tmp_path):
+    """``--true-shape``: the body file's factors give the model the subject's true lengths at scene.toml's height."""
+    from mocap_torch.body import load_body, read_shape
+
+    scene = tmp_path / "scene"
+    scene.mkdir()
+    (scene / "scene.toml").write_text("fps = 30.0\n\n[subject]\nheight = 1.6\n")
+    true = {"thigh": 0.44, "shin": 0.41, "pelvis_to_neck": 0.40, "hip_width": 0.16, "upper_arm": 0.27}
+    d = {"name": "X1", "path": str(scene), "true_segments_m": true}
+    path = suite.true_shape_file(d, "full", tmp_path / "out")
+    body = load_body("full", height=1.6)
+    body.set_shape(read_shape(path, body))
+    got = body.segment_lengths()
+    for k, v in true.items():
+        assert got["trunk" if k == "pelvis_to_neck" else k] == pytest.approx(v, rel=1e-4), k
+    assert body.shape["girth"] == 1.0 and body.shape["forearm"] == 1.0  # not given: the table's
+    assert suite.parse(["--true-shape"]).true_shape and not suite.parse([]).true_shape
+
+
 def test_suite_compare_counts_scenes_per_draw_and_over_draws(tmp_path):
     """scripts/suite_compare.py: per draw the means and on how many scenes the MPJPE got
     lower or higher; over the draws the mean of the draws' means and the summed counts."""
