@@ -237,12 +237,26 @@ def test_interrupted_run_keeps_the_frames_done(scene, tmp_path, signame, code):
         np.testing.assert_array_equal(nxt.frame_numbers, [n + 1, n + 2])
 
 
+def _starts_near_the_truth(tracker, capture, start) -> bool:
+    """After a pass with ``filter.start=start``: ``search`` leaves no start pose (False); ``backward``
+    hands on a pose whose Pelvis is within 15 cm of the first frame's truth (True)."""
+    import torch
+
+    pose = tracker.filter.start_pose
+    if start == "search":
+        assert pose is None
+        return False
+    truth = capture.ground_truth
+    pelvis = tracker.body.joints(pose[None].to(tracker.body.dtype))[0, 0]
+    true = torch.as_tensor(truth.xyz[0, list(truth.names).index("Pelvis")], dtype=pelvis.dtype)
+    assert float((pelvis - true).norm()) < 0.15
+    return True
+
+
 @pytest.mark.parametrize("start", ["search", "backward"])
 def test_the_shape_pass_hands_the_start_on(scene, start):
     """Tracker.calibrate_shape with ``filter.start``: ``search`` leaves the first frame to a search;
     ``backward`` tracks the pass back to its first frame and hands that estimate on, near the truth."""
-    import torch
-
     from mocap_torch.capture import load_capture
     from mocap_torch.tracker import Tracker
 
@@ -250,14 +264,8 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
     tracker = Tracker.from_config(_cfg(f"capture.path={scene}", f"filter.start={start}"), capture, background=capture.background())
     fit = tracker.calibrate_shape(capture.frames(start=0, stop=20, masks=True), frames=4)
     assert fit is not None and tracker.filter.particles is None and tracker.frames == 0
-    pose = tracker.filter.start_pose
-    if start == "search":
-        assert pose is None
+    if not _starts_near_the_truth(tracker, capture, start):
         return
-    truth = capture.ground_truth
-    pelvis = tracker.body.joints(pose[None].to(tracker.body.dtype))[0, 0]
-    true = torch.as_tensor(truth.xyz[0, list(truth.names).index("Pelvis")], dtype=pelvis.dtype)
-    assert float((pelvis - true).norm()) < 0.15
     batch = next(iter(capture.frames(start=0, stop=1, masks=True)))
     first = tracker.step(batch.images, batch.masks, batch.present, batch.index)
     assert first.reinitialised and tracker.filter.start_pose is None  # walked in the search's place
@@ -324,8 +332,6 @@ def test_shape_groups_reach_the_fit(tmp_path):
 def test_a_shape_from_file_starts_as_a_fitted_one(scene, tmp_path, start):
     """``body.shape=FILE`` skips the fit, not ``filter.start``: with ``backward`` the first seconds are
     tracked there and back (Tracker.start_pass) and the first frame starts from the estimate there."""
-    import torch
-
     from mocap_torch.body import write_shape
     from mocap_torch.capture import load_capture
     from mocap_torch.tracker import Tracker
@@ -342,11 +348,4 @@ def test_a_shape_from_file_starts_as_a_fitted_one(scene, tmp_path, start):
     record = _body_shape(cfg, tracker, capture, 0, FRAMES, "cpu", tmp_path)
     assert record["file"] == str(shape) and not record["fitted"] and tracker.body.shape["thigh"] == pytest.approx(1.04)
     assert record["start_pass"] == (start == "backward") and tracker.frames == 0 and tracker.filter.particles is None
-    pose = tracker.filter.start_pose
-    if start == "search":
-        assert pose is None
-        return
-    truth = capture.ground_truth
-    pelvis = tracker.body.joints(pose[None].to(tracker.body.dtype))[0, 0]
-    true = torch.as_tensor(truth.xyz[0, list(truth.names).index("Pelvis")], dtype=pelvis.dtype)
-    assert float((pelvis - true).norm()) < 0.15
+    _starts_near_the_truth(tracker, capture, start)
