@@ -258,7 +258,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         return {"fitted": False, "seconds": 0.0}
     # the body's size: a height the user gave is kept; scene.toml's is checked against the silhouettes; none known, measured
     height = "keep" if b.height is not None else ("check" if capture.scene.subject_height is not None else "measure")
-    groups = shape_groups(b.get("shape_groups", ["thigh+shin"]))
+    groups = shape_groups(b.shape_groups)
     unknown = sorted({n for g in groups for n in g} - set(tracker.body.shape_names))
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")

@@ -311,7 +311,7 @@ class Likelihood(nn.Module):
         return maps.occluder_depth if self.settings.occluders else None
 
     def _sample_path(self, q, part_weight, maps: FrameMaps):
-        """FK -> projection -> sample lattice -> P and C ``(P, V)`` and the part axes, in blocks of ``chunk`` particles."""
+        """FK -> projection -> sample lattice -> P and C ``(P, V)``, in blocks of ``chunk`` particles."""
         if q.shape[0] > self.settings.chunk:
             # the scores are per particle, so the result is the same
             outs = [self._sample_path(c, part_weight, maps) for c in q.split(self.settings.chunk)]
@@ -320,9 +320,8 @@ class Likelihood(nn.Module):
         if self.settings.lookup == "bilinear":  # for gradients: eager, autograd through the lookups
             kin = self.body(q)
             caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
-            return (*self._scores_impl(caps, valid, *args), kin.axes)
-        axes = self._run("kinematics", q)  # kept for the floor term
-        caps, valid = self._run("projection", axes, self.body.radii, maps.cameras)
+            return self._scores_impl(caps, valid, *args)
+        caps, valid = self._project(q, maps.cameras)
         if self._native_ok(caps, self.settings.lookup):  # the C kernel, timed as the compiled stage it replaces
             t = time.perf_counter() if self.profile else 0.0
             pixel, chamfer = "P" in self.selected, "C" in self.selected
@@ -330,8 +329,8 @@ class Likelihood(nn.Module):
             out = self._pc(o, maps.silhouette_area)
             if self.profile:
                 self._tick("scores", t)
-            return (*out, axes)
-        return (*self._run("scores", caps, valid, *args), axes)
+            return out
+        return self._run("scores", caps, valid, *args)
 
     def _native_ok(self, caps: Capsules, lookup: str) -> bool:
         """The C kernel (:mod:`mocap_torch.scores.native`) computes this call: asked for, and able to."""
@@ -479,16 +478,11 @@ class Likelihood(nn.Module):
         ``use_orientation`` (the torso factor); K when selected and the frame
         has keypoints.
         """
-        return self._scores(q, maps, parts, displacement, use_orientation)[0]
-
-    def _scores(self, q, maps: FrameMaps, parts, displacement, use_orientation) -> tuple[dict[str, torch.Tensor], torch.Tensor | None]:
-        """:meth:`scores`, and the part axes where the sample path computed them (else None)."""
         out: dict[str, torch.Tensor] = {}
-        axes = None
         pixel, chamfer = "P" in self.selected, "C" in self.selected
         if pixel or chamfer:
             if self.settings.path == "samples":
-                p, c, axes = self._sample_path(q, self.part_weight(parts), maps)
+                p, c = self._sample_path(q, self.part_weight(parts), maps)
             else:
                 o = self.overlap(q, maps, parts, chamfer=chamfer)
                 p = self.P(o.inter, o.area, maps.silhouette_area) if pixel else None
@@ -508,7 +502,7 @@ class Likelihood(nn.Module):
                 out["K"] = k
         if "O" in self.selected and use_orientation:
             out["O"] = self.O(q[:, self.body.heading_dof], displacement)
-        return out, axes
+        return out
 
     def floor(self, q: torch.Tensor, parts=None, *, axes: torch.Tensor | None = None, radii: torch.Tensor | None = None) -> torch.Tensor | None:
         """F ``(P,)`` of poses ``(P, D)`` (:func:`~mocap_torch.scores.functional.floor_score`), None without ``floor``.
@@ -532,9 +526,9 @@ class Likelihood(nn.Module):
         use_orientation: bool = True,
     ) -> torch.Tensor:
         """Fused log-weight ``(P,)`` of poses ``(P, D)``, plus the floor's :meth:`floor` term."""
-        s, axes = self._scores(q, maps, parts, displacement, use_orientation)
+        s = self.scores(q, maps, parts, displacement, use_orientation)
         lw = fuse(s, self.temperatures) if s else torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
-        f = self.floor(q, parts, axes=axes)
+        f = self.floor(q, parts)  # its own kinematics: nothing of it in a run without the floor (the default)
         return lw if f is None else lw + f
 
     def objective(
