@@ -266,10 +266,7 @@ def fit_shape(
     sils = [smooth_silhouette(m.silhouette, blur) for m in maps]
 
     def total(shape, q, smoothed, v):
-        data = sum(
-            likelihood.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=s if smoothed else None, p_form=p_form).sum()
-            for i, (m, s) in enumerate(zip(maps, sils))
-        )
+        data = likelihood.frames_objective(q, maps, shape=shape, silhouettes=sils if smoothed else None, p_form=p_form).sum()
         return data / len(maps) + prior * ((v / 0.1) ** 2).sum()
 
     with torch.no_grad():

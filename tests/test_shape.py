@@ -1,5 +1,6 @@
 """The subject's body shape: factors that change lengths, their file, and the fit that recovers them."""
 
+import dataclasses
 import json
 
 import pytest
@@ -87,3 +88,42 @@ def test_default_fit_leaves_the_trunk():
     model = load_body("paper8")
     fit = fit_shape(Likelihood(model, scores="PC"), q.clone(), maps, model.max_step(30.0), prior=0.0)
     assert fit.shape["trunk"] == 1.0 and fit.shape["thigh"] == fit.shape["shin"] == pytest.approx(1.07, rel=0.03), fit.shape
+
+
+@pytest.mark.parametrize("share_cameras", [True, False])
+def test_frames_objective_is_each_frames_objective(share_cameras):
+    """The fit's batched objective (every frame's cameras one lattice pass) against objective() frame by frame:
+    the values, and the gradients in the shape and the poses, on frames that differ (one with a camera dropped).
+    Without shared cameras it falls back to the frame-by-frame loop."""
+    torch.set_num_threads(1)
+    subject = load_body("full", shape={"thigh": 1.06, "shin": 1.06})
+    q = walk(load_body("full"), 30)[::10].clone()
+    q[:, 2] = subject.standing_height - 0.02
+    cams = room_cameras(160, 120)
+    maps = [maps_for(subject, q[i : i + 1], cams if share_cameras else room_cameras(160, 120)) for i in range(len(q))]
+    maps[1] = dataclasses.replace(maps[1], camera_weight=torch.tensor([1.0, 0.0, 1.0, 1.0]))
+    model = load_body("full")
+    lik = Likelihood(model, scores="PC", n_along=10, n_across=7, n_outline=10)
+    base = torch.tensor([model.shape[n] for n in model.shape_names]) * 1.04
+    q0 = q + 0.02
+
+    def both(p_form):
+        out = []
+        for batched in (False, True):
+            shape, qq = base.clone().requires_grad_(True), q0.clone().requires_grad_(True)
+            if batched:
+                obj = lik.frames_objective(qq, maps, shape=shape, p_form=p_form)
+            else:
+                obj = torch.cat([lik.objective(qq[i : i + 1], m, shape=shape, use_orientation=False, p_form=p_form) for i, m in enumerate(maps)])
+            obj.sum().backward()
+            out.append((obj.detach(), shape.grad, qq.grad))
+        return out
+
+    for p_form in ("xor", None):
+        (a, ga_s, ga_q), (b, gb_s, gb_q) = both(p_form)
+        assert torch.allclose(a, b, rtol=1e-6, atol=1e-5), (a, b)
+        assert len(set(a.tolist())) == len(a)  # the frames really differ
+        assert torch.allclose(ga_s, gb_s, rtol=1e-4, atol=1e-4) and torch.allclose(ga_q, gb_q, rtol=1e-4, atol=1e-4)
+        assert float(ga_s.abs().sum()) > 0
+    with pytest.raises(ValueError, match="one frame's maps per pose"):
+        lik.frames_objective(q0, maps[:2])

@@ -580,6 +580,74 @@ class Likelihood(nn.Module):
             total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
         return -total
 
+    def frames_objective(
+        self,
+        q: torch.Tensor,
+        maps: list[FrameMaps],
+        *,
+        shape: torch.Tensor | None = None,
+        silhouettes: list[torch.Tensor] | None = None,
+        p_form: str | None = None,
+    ) -> torch.Tensor:
+        """:meth:`objective` ``(F,)`` of each pose ``q[i]`` on its own frame ``maps[i]``, without O (one pose has no displacement).
+
+        The same values as ``objective(q[i:i + 1], maps[i], ...)`` frame by frame,
+        in one pass where the frames share their cameras (the same
+        :class:`~mocap_torch.cameras.Cameras`, as a tracker's maps do): the
+        poses go through one forward kinematics and projection, and each
+        frame's cameras read its own maps as cameras of one lattice pass
+        (``F x V`` of them, one pose each), so a fit over several frames
+        (:func:`~mocap_torch.refine.fit_shape`) costs about one frame's
+        eager overhead instead of one per frame. ``silhouettes`` replace the
+        frames' own (as ``silhouette`` does).
+        """
+        F = q.shape[0]
+        if len(maps) != F:
+            raise ValueError(f"frames_objective needs one frame's maps per pose, got {len(maps)} for {F}")
+        sils = [m.silhouette for m in maps] if silhouettes is None else list(silhouettes)
+        first = maps[0]
+        shared = all(
+            m.cameras is first.cameras and m.max_distance == first.max_distance and (m.occluder_depth is None) == (first.occluder_depth is None)
+            and m.silhouette.shape == first.silhouette.shape for m in maps
+        )  # fmt: skip
+        if not shared:
+            return torch.cat([self.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=s, p_form=p_form) for i, (m, s) in enumerate(zip(maps, sils))])
+        s, T = self.settings, self.temperatures
+        total = torch.zeros(F, dtype=q.dtype, device=q.device)
+        pixel, chamfer = "P" in self.selected, "C" in self.selected
+        kin = None
+        if pixel or chamfer:
+            kin = self.body(q, shape=shape)
+            caps, valid = self._projection_impl(kin.axes, kin.radii, first.cameras)  # each (V, L, F)
+            V, L = valid.shape[:2]
+
+            def per_frame(x):  # (V, L, F) -> (F * V, L, 1): frame f's cameras see its pose alone
+                return x.permute(2, 0, 1).reshape(F * V, L, 1)
+
+            caps = Capsules(*(per_frame(c) for c in caps))
+            occ = None if self._occluders(first) is None else torch.cat([self._occluders(m) for m in maps])
+            o = lattice_overlap(
+                caps, per_frame(valid), self.part_weight(None), torch.cat(sils), torch.cat([m.distance for m in maps]), first.max_distance,
+                s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occ, "bilinear",
+            )  # fmt: skip
+            cw = torch.stack([torch.ones(V, dtype=q.dtype, device=q.device) if m.camera_weight is None else m.camera_weight.to(q.dtype) for m in maps])
+            if pixel:
+                area = torch.cat([m.silhouette_area for m in maps])[:, None]
+                p = pixel_score(o.inter, o.area, area, form=p_form or s.p_form, p_max=s.p_max).view(F, V)
+                total = total + (p * cw).sum(1) / T["P"]
+            if chamfer:
+                total = total + (self.C(o.distance_sum, o.count).view(F, V) * cw).sum(1) / T["C"]
+        if "K" in self.selected:
+            joints = None if shape is None else (kin if kin is not None else self.body(q, shape=shape)).joints
+            zero = torch.zeros((), dtype=q.dtype, device=q.device)
+            k = [zero if m.keypoints is None else self.keypoints(q[i : i + 1], m, joints=None if joints is None else joints[i : i + 1]).sum() for i, m in enumerate(maps)]
+            total = total + torch.stack(k) / T["K"]
+        if s.floor is not None:
+            if kin is None:
+                kin = self.body(q, shape=shape)
+            total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
+        return -total
+
     def extra_repr(self) -> str:
         s = self.settings
         return f"scores={s.scores!r}, path={s.path!r}, lookup={s.lookup!r}, union={s.union}, compiled={self.compiled}"
