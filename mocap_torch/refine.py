@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 
 from ._checks import check_choice, check_positive
-from .scores import FrameMaps, Likelihood
+from .scores import FrameMaps, FrameStack, Likelihood
 from .scores import native
 
 __all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit"]
@@ -263,10 +263,11 @@ def fit_shape(
     q0 = poses.detach().to(body.dtype)
     u = torch.zeros_like(q0, requires_grad=True)
     opt = torch.optim.Adam([{"params": [v], "lr": step_size}, {"params": [u], "lr": pose_step_size}])
-    sils = [smooth_silhouette(m.silhouette, blur) for m in maps]
+    # the frames stacked once for every step (the smoothed silhouettes for the gradients, the frames' own to judge)
+    frames = {False: FrameStack.of(maps), True: FrameStack.of(maps, [smooth_silhouette(m.silhouette, blur) for m in maps])}
 
     def total(shape, q, smoothed, v):
-        data = likelihood.frames_objective(q, maps, shape=shape, silhouettes=sils if smoothed else None, p_form=p_form).sum()
+        data = likelihood.frames_objective(q, frames[smoothed], shape=shape, p_form=p_form).sum()
         return data / len(maps) + prior * ((v / 0.1) ** 2).sum()
 
     with torch.no_grad():

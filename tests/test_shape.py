@@ -9,7 +9,7 @@ import torch
 from _synthetic import maps_for, room_cameras, walk
 from mocap_torch.body import load_body, read_shape, write_shape
 from mocap_torch.refine import fit_shape
-from mocap_torch.scores import Likelihood
+from mocap_torch.scores import FrameStack, Likelihood
 
 
 def test_factors_scale_their_segments():
@@ -112,7 +112,7 @@ def test_frames_objective_is_each_frames_objective(share_cameras):
         for batched in (False, True):
             shape, qq = base.clone().requires_grad_(True), q0.clone().requires_grad_(True)
             if batched:
-                obj = lik.frames_objective(qq, maps, shape=shape, p_form=p_form)
+                obj = lik.frames_objective(qq, FrameStack.of(maps), shape=shape, p_form=p_form)
             else:
                 obj = torch.cat([lik.objective(qq[i : i + 1], m, shape=shape, use_orientation=False, p_form=p_form) for i, m in enumerate(maps)])
             obj.sum().backward()
@@ -126,4 +126,4 @@ def test_frames_objective_is_each_frames_objective(share_cameras):
         assert torch.allclose(ga_s, gb_s, rtol=1e-4, atol=1e-4) and torch.allclose(ga_q, gb_q, rtol=1e-4, atol=1e-4)
         assert float(ga_s.abs().sum()) > 0
     with pytest.raises(ValueError, match="one frame's maps per pose"):
-        lik.frames_objective(q0, maps[:2])
+        lik.frames_objective(q0, FrameStack.of(maps[:2]))

@@ -34,7 +34,7 @@ from . import native
 from .kernel import LOOKUPS, Capsules, Overlap, dense_overlap, lattice_overlap
 from .modules import ChamferScore, KeypointScore, OrientationScore, PixelScore
 
-__all__ = ["SCORE_NAMES", "parse_scores", "Temperatures", "LikelihoodSettings", "FrameMaps", "Likelihood", "PATHS"]
+__all__ = ["SCORE_NAMES", "parse_scores", "Temperatures", "LikelihoodSettings", "FrameMaps", "FrameStack", "Likelihood", "PATHS"]
 
 SCORE_NAMES = ("P", "C", "O", "K")
 PATHS = ("samples", "dense")
@@ -179,6 +179,44 @@ class FrameMaps:
             area = sil.sum((1, 2, 3))
         md = float(dist.amax()) if max_distance is None else float(max_distance)
         return cls(cameras, sil, dist, area, md, camera_weight, occluder_depth, keypoints, keypoint_size)
+
+
+@dataclass(frozen=True)
+class FrameStack:
+    """Several frames' maps as :meth:`Likelihood.frames_objective` reads them, stacked once (:meth:`of`).
+
+    Attributes:
+        maps: the frames' :class:`FrameMaps`.
+        silhouettes: the silhouettes that score (each ``(V, 1, H, W)``; the frames' own unless given).
+        silhouette, distance, occluder_depth: ``(F * V, 1, H, W)``, frame after frame (occluders None
+            where there are none); None (all of them) where the frames do not share their cameras, as
+            a tracker's do: then :meth:`Likelihood.frames_objective` scores them one by one.
+        silhouette_area: ``(F * V,)`` of the frames' own silhouettes; camera_weight: ``(F, V)``.
+    """
+
+    maps: list
+    silhouettes: list
+    silhouette: torch.Tensor | None = None
+    distance: torch.Tensor | None = None
+    occluder_depth: torch.Tensor | None = None
+    silhouette_area: torch.Tensor | None = None
+    camera_weight: torch.Tensor | None = None
+
+    @classmethod
+    def of(cls, maps: list[FrameMaps], silhouettes: list[torch.Tensor] | None = None) -> "FrameStack":
+        maps = list(maps)
+        sils = [m.silhouette for m in maps] if silhouettes is None else list(silhouettes)
+        first = maps[0]
+        shared = all(
+            m.cameras is first.cameras and m.max_distance == first.max_distance and m.silhouette.shape == first.silhouette.shape
+            and (m.occluder_depth is None) == (first.occluder_depth is None) for m in maps
+        )  # fmt: skip
+        if not shared:
+            return cls(maps, sils)
+        V, ref = len(first.cameras), first.silhouette
+        weight = torch.stack([torch.ones(V, dtype=ref.dtype, device=ref.device) if m.camera_weight is None else m.camera_weight.to(ref.dtype) for m in maps])
+        occ = None if first.occluder_depth is None else torch.cat([m.occluder_depth for m in maps])
+        return cls(maps, sils, torch.cat(sils), torch.cat([m.distance for m in maps]), occ, torch.cat([m.silhouette_area for m in maps]), weight)
 
 
 def allow_recompiles(limit: int = 64) -> None:
@@ -580,60 +618,45 @@ class Likelihood(nn.Module):
             total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
         return -total
 
-    def frames_objective(
-        self,
-        q: torch.Tensor,
-        maps: list[FrameMaps],
-        *,
-        shape: torch.Tensor | None = None,
-        silhouettes: list[torch.Tensor] | None = None,
-        p_form: str | None = None,
-    ) -> torch.Tensor:
-        """:meth:`objective` ``(F,)`` of each pose ``q[i]`` on its own frame ``maps[i]``, without O (one pose has no displacement).
+    def frames_objective(self, q: torch.Tensor, frames: "FrameStack", *, shape: torch.Tensor | None = None, p_form: str | None = None) -> torch.Tensor:
+        """:meth:`objective` ``(F,)`` of each pose ``q[i]`` on its own frame ``frames.maps[i]``, without O (one pose has no displacement).
 
-        The same values as ``objective(q[i:i + 1], maps[i], ...)`` frame by frame,
-        in one pass where the frames share their cameras (the same
-        :class:`~mocap_torch.cameras.Cameras`, as a tracker's maps do): the
-        poses go through one forward kinematics and projection, and each
-        frame's cameras read its own maps as cameras of one lattice pass
-        (``F x V`` of them, one pose each), so a fit over several frames
-        (:func:`~mocap_torch.refine.fit_shape`) costs about one frame's
-        eager overhead instead of one per frame. ``silhouettes`` replace the
-        frames' own (as ``silhouette`` does).
+        The same values as ``objective(q[i:i + 1], frames.maps[i], silhouette=frames.silhouettes[i], ...)``
+        frame by frame, in one pass where the frames share their cameras
+        (:class:`FrameStack`): the poses go through one forward kinematics and
+        projection, and each frame's cameras read its own maps as cameras of one
+        lattice pass (``F x V`` of them, one pose each), so a fit over several
+        frames (:func:`~mocap_torch.refine.fit_shape`) pays about one frame's
+        eager overhead instead of one per frame.
         """
-        F = q.shape[0]
+        maps, F = frames.maps, q.shape[0]
         if len(maps) != F:
             raise ValueError(f"frames_objective needs one frame's maps per pose, got {len(maps)} for {F}")
-        sils = [m.silhouette for m in maps] if silhouettes is None else list(silhouettes)
-        first = maps[0]
-        shared = all(
-            m.cameras is first.cameras and m.max_distance == first.max_distance and (m.occluder_depth is None) == (first.occluder_depth is None)
-            and m.silhouette.shape == first.silhouette.shape for m in maps
-        )  # fmt: skip
-        if not shared:
-            return torch.cat([self.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=s, p_form=p_form) for i, (m, s) in enumerate(zip(maps, sils))])
+        if frames.silhouette is None:  # the frames do not share their cameras: one by one
+            return torch.cat([
+                self.objective(q[i : i + 1], m, shape=shape, use_orientation=False, silhouette=sil, p_form=p_form)
+                for i, (m, sil) in enumerate(zip(maps, frames.silhouettes))
+            ])  # fmt: skip
         s, T = self.settings, self.temperatures
         total = torch.zeros(F, dtype=q.dtype, device=q.device)
         pixel, chamfer = "P" in self.selected, "C" in self.selected
         kin = None
         if pixel or chamfer:
             kin = self.body(q, shape=shape)
-            caps, valid = self._projection_impl(kin.axes, kin.radii, first.cameras)  # each (V, L, F)
+            caps, valid = self._projection_impl(kin.axes, kin.radii, maps[0].cameras)  # each (V, L, F)
             V, L = valid.shape[:2]
 
             def per_frame(x):  # (V, L, F) -> (F * V, L, 1): frame f's cameras see its pose alone
                 return x.permute(2, 0, 1).reshape(F * V, L, 1)
 
-            caps = Capsules(*(per_frame(c) for c in caps))
-            occ = None if self._occluders(first) is None else torch.cat([self._occluders(m) for m in maps])
             o = lattice_overlap(
-                caps, per_frame(valid), self.part_weight(None), torch.cat(sils), torch.cat([m.distance for m in maps]), first.max_distance,
-                s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, occ, "bilinear",
+                Capsules(*(per_frame(c) for c in caps)), per_frame(valid), self.part_weight(None), frames.silhouette, frames.distance,
+                maps[0].max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union,
+                frames.occluder_depth if s.occluders else None, "bilinear",
             )  # fmt: skip
-            cw = torch.stack([torch.ones(V, dtype=q.dtype, device=q.device) if m.camera_weight is None else m.camera_weight.to(q.dtype) for m in maps])
+            cw = frames.camera_weight.to(q.dtype)
             if pixel:
-                area = torch.cat([m.silhouette_area for m in maps])[:, None]
-                p = pixel_score(o.inter, o.area, area, form=p_form or s.p_form, p_max=s.p_max).view(F, V)
+                p = pixel_score(o.inter, o.area, frames.silhouette_area[:, None], form=p_form or s.p_form, p_max=s.p_max).view(F, V)
                 total = total + (p * cw).sum(1) / T["P"]
             if chamfer:
                 total = total + (self.C(o.distance_sum, o.count).view(F, V) * cw).sum(1) / T["C"]
