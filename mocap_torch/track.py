@@ -233,16 +233,32 @@ def _background(s: TrackSettings, capture, device, out: Path, reduce: int = 1):
     return bg
 
 
-def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path, reduce: int = 1) -> dict | None:
+def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
+    """How many of the first frames :func:`_body_shape` tracks: 0 where it tracks none (``body.shape=none``,
+    too few frames to fit, a body file without ``filter.start=backward``)."""
+    b = cfg.body
+    if b.shape == "none":
+        return 0
+    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    if b.shape != "auto":
+        return n if n >= 2 and s.filter.start == "backward" else 0
+    return n if n >= 3 else 0
+
+
+def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path, reduce: int = 1, batches=None) -> dict | None:
     """``body.shape``: fit the subject's proportions to the first seconds (``auto``), read them (a file), or keep the table (``none``).
 
     Returns what ``run.json`` records (None for ``none``); ``auto`` writes ``body_shape.json``.
+    ``batches``: the frames of the first seconds (:func:`_shape_window` of them) where another
+    reader has them (the decoding process); else they are read here.
     """
     b = cfg.body
     if b.shape == "none":
         return None
     t0 = time.perf_counter()
     n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    if batches is None:
+        batches = capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce)
     if b.shape != "auto":
         try:
             tracker.body.set_shape(read_shape(os.path.expanduser(str(b.shape)), tracker.body))
@@ -250,7 +266,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             raise ConfigError(f"body.shape={b.shape}: {e}") from None
         log.info("body shape: read from %s", b.shape)
         # filter.start=backward as with auto: the first seconds tracked there and back, without the fit
-        back = n >= 2 and tracker.start_pass(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce))
+        back = n >= 2 and tracker.start_pass(batches)
         return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths(),
                 "start_pass": bool(back), "seconds": time.perf_counter() - t0}  # fmt: skip
     if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
@@ -262,7 +278,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     unknown = sorted({n for g in groups for n in g} - set(tracker.body.shape_names))
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
-    fit = tracker.calibrate_shape(capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce), frames=int(b.shape_frames),
+    fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames),
                                   spread=float(b.shape_spread), height=height, groups=groups)
     seconds = time.perf_counter() - t0
     if fit is None:
@@ -301,7 +317,12 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     # the decoding process starts now: its start-up overlaps with the calibration check, the shape fit and the
     # first frame, which is read here (a child importing torch took 2-3 s, longer than the check: a 1-frame run
     # waited 2 s for it)
-    decoder = ProcessFrames(capture, start + 1, stop, masks=True, reduce=reduce) if decode == "process" and stop - start > 1 else None
+    # it decodes the body-shape pass's first seconds first (which the tracker's own decoding threads slowed: they
+    # share its interpreter's lock), then the run from the second frame on
+    window = _shape_window(cfg, s, capture, start, stop)
+    decoder = None
+    if decode == "process" and stop - start > 1:
+        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=([(start, start + window)] if window else []) + [(start + 1, stop)])
     try:
         # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
         calib_check = None
@@ -313,7 +334,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 device=device, logger=log, reduce=reduce,
             ).to_dict()  # fmt: skip
         t_shape = time.perf_counter()
-        shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce)
+        shape_frames = (_on(b, device) for b in decoder) if decoder is not None and window else None
+        shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce, shape_frames)
         t_shape = time.perf_counter() - t_shape
     except BaseException:
         if decoder is not None:

@@ -96,3 +96,23 @@ def test_a_run_decoded_in_the_child_is_the_threads_run(scene, tmp_path):
         out[mode] = read_trc(tmp_path / mode / "trajectory.trc")
     assert list(out["process"].frame_numbers) == list(out["thread"].frame_numbers) == [3, 4, 5, 6, 7, 8]
     assert np.array_equal(out["process"].xyz, out["thread"].xyz)
+
+
+def test_several_ranges_from_one_child(scene):
+    """``ranges``: the body-shape pass's first frames, then the run's, from one child; a stretch left
+    unread is skipped, and the child ends after the last one."""
+    cap = load_capture(scene)
+    want = {b.index: b.images for b in cap.frames(0, 8)}
+    with ProcessFrames(cap, ranges=[(0, 4), (1, 8)]) as frames:
+        first = [b for b in frames]
+        assert [b.index for b in first] == [0, 1, 2, 3] and frames.proc.is_alive()
+        second = list(frames)
+        assert [b.index for b in second] == list(range(1, 8))
+        assert all(torch.equal(b.images, want[b.index]) for b in first + second)
+        assert not frames.proc.is_alive()
+        with pytest.raises(RuntimeError, match="all of them iterated"):
+            list(frames)
+    with ProcessFrames(cap, ranges=[(0, 6), (2, 5)]) as frames:
+        for b in frames:  # the first stretch left after one frame
+            break
+        assert [b.index for b in frames] == [2, 3, 4]

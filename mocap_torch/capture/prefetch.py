@@ -36,8 +36,8 @@ __all__ = ["process_frames", "ProcessFrames", "can_spawn"]
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
 
 
-def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
-    """The decoding process: stream the capture into the shared slots."""
+def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
+    """The decoding process: stream the capture's ``ranges`` of frames, one after the other, into the shared slots."""
     for name in ("SIGINT", "SIGTERM", "SIGHUP"):
         # Ctrl-C or a killed job reach the whole process group: the parent handles
         # them (writes what was tracked) and ends the child, which also ends when
@@ -49,23 +49,23 @@ def _child(root: str, indices: tuple[int, int], want_masks: bool, images, masks,
     cap = None
     try:
         cap = Capture(root, validate_images=False)
-        start, stop = indices
-        for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=images.dtype, reduce=reduce):
-            while True:
-                try:
-                    k = free.get(timeout=_POLL_S)
-                    break
-                except queue.Empty:
-                    if os.getppid() != parent:
-                        return  # the parent is gone
-            if k is None:
-                return
-            images[k].copy_(batch.images)
-            if want_masks and batch.masks is not None:
-                masks[k].copy_(batch.masks)
-            present = None if batch.present is None else batch.present.tolist()
-            ready.put(("frame", k, batch.index, batch.masks is not None, present, tuple(batch.dropped)))
-        ready.put(("end",))
+        for part, (start, stop) in enumerate(ranges):
+            for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=images.dtype, reduce=reduce):
+                while True:
+                    try:
+                        k = free.get(timeout=_POLL_S)
+                        break
+                    except queue.Empty:
+                        if os.getppid() != parent:
+                            return  # the parent is gone
+                if k is None:
+                    return
+                images[k].copy_(batch.images)
+                if want_masks and batch.masks is not None:
+                    masks[k].copy_(batch.masks)
+                present = None if batch.present is None else batch.present.tolist()
+                ready.put(("frame", k, batch.index, batch.masks is not None, present, tuple(batch.dropped), part))
+            ready.put(("end", part))
     except BaseException as e:  # noqa: BLE001 - everything goes back to the parent
         try:
             ready.put(("error", e))
@@ -95,11 +95,22 @@ class ProcessFrames:
     child's start-up (a fresh interpreter importing torch: seconds) overlaps
     with it and the first frames are ready when asked for. Iterate it once;
     :meth:`close` (or ``with``) ends the child, iterated or not.
+
+    ``ranges`` (``[(start, stop), ...]``, instead of ``start`` and ``stop``): several
+    stretches of the capture, decoded one after the other by the same child (the
+    body-shape pass's first seconds, then the run): each iteration yields the next
+    stretch (the rest of one left unread is skipped), and the child ends after the last.
     """
 
-    def __init__(self, capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1):
+    def __init__(self, capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1,
+                 ranges=None):  # fmt: skip
         self.capture = capture
-        stop = capture.n_frames if stop is None else min(int(stop), capture.n_frames)
+        if ranges is None:
+            ranges = [(start, stop)]
+        ranges = tuple((int(a), capture.n_frames if b is None else min(int(b), capture.n_frames)) for a, b in ranges)
+        if not ranges:
+            raise ValueError("ProcessFrames needs at least one range of frames")
+        self._parts, self._next = len(ranges), 0  # stretches in all; the next one to yield
         reduce = capture._reduce(reduce)
         V, (w, h) = len(capture.camera_names), capture.image_size
         w, h = w // reduce, h // reduce
@@ -115,7 +126,7 @@ class ProcessFrames:
             self.free.put(k)
         self.proc = ctx.Process(
             target=_child,
-            args=(str(capture.root), (int(start), int(stop)), want_masks, self.images, self.masks, self.free, self.ready, os.getpid(), reduce),
+            args=(str(capture.root), ranges, want_masks, self.images, self.masks, self.free, self.ready, os.getpid(), reduce),
             daemon=True,
             name="mocap-decode",
         )
@@ -129,6 +140,10 @@ class ProcessFrames:
         self.close()
 
     def __iter__(self) -> Iterator[FrameBatch]:
+        part, self._next = self._next, self._next + 1
+        if part >= self._parts:
+            raise RuntimeError(f"ProcessFrames has {self._parts} range(s) of frames, all of them iterated")
+        done = False  # this stretch read (or left), with stretches after it: the child goes on
         try:
             while True:
                 while True:
@@ -138,11 +153,17 @@ class ProcessFrames:
                     except queue.Empty:
                         if not self.proc.is_alive():
                             raise CaptureError(Path(self.capture.root), f"the frame decoding process died (exit code {self.proc.exitcode})") from None
-                if msg[0] == "end":
-                    return
                 if msg[0] == "error":
                     raise msg[1]
-                _, k, index, has_masks, present, dropped = msg
+                if msg[0] == "end":
+                    if msg[1] < part:  # an earlier stretch, left unread
+                        continue
+                    done = part + 1 < self._parts
+                    return
+                _, k, index, has_masks, present, dropped, of = msg
+                if of < part:
+                    self.free.put(k)
+                    continue
                 batch = FrameBatch(
                     index,
                     self.images[k].clone() if self._float else self.images[k].float().div_(255.0),  # as Capture.frames gives them (the same float32 values)
@@ -151,9 +172,14 @@ class ProcessFrames:
                     dropped,
                 )
                 self.free.put(k)  # copied out: the child may decode into it again
-                yield batch
+                try:
+                    yield batch
+                except GeneratorExit:  # left unread: the stretches after it may still be read
+                    done = part + 1 < self._parts
+                    raise
         finally:
-            self.close()
+            if not done:
+                self.close()
 
     def close(self) -> None:
         """End the child (it stops at its next frame) and release the queues; idempotent."""
