@@ -1,5 +1,6 @@
 """Frames decoded in a child process: the same stream as Capture.frames, errors brought back."""
 
+import json
 import shutil
 
 import pytest
@@ -74,9 +75,11 @@ def test_started_early_and_closed_unread(scene):
     assert not unread.proc.is_alive()
 
 
-def test_a_run_decoded_in_the_child_is_the_threads_run(scene, tmp_path):
+@pytest.mark.parametrize("shape", ["none", "auto"])
+def test_a_run_decoded_in_the_child_is_the_threads_run(scene, tmp_path, shape):
     """``capture.decode=process`` reads the first frame in the tracker's own process and the rest in the
-    child (started at the second): the same frames, in order, so the same trajectory as ``thread``."""
+    child (started at the second; with ``body.shape=auto`` the shape pass's first frames before them): the
+    same frames, in order, so the same trajectory as ``thread``."""
     import numpy as np
     from hydra import compose, initialize_config_dir
 
@@ -86,13 +89,16 @@ def test_a_run_decoded_in_the_child_is_the_threads_run(scene, tmp_path):
     from mocap_torch.track import run
 
     register()
-    common = [f"capture.path={scene}", "capture.start=2", "capture.frames=6", "body.shape=none", "output.progress=false", "output.overlay_every=0", "output.plots=false"]
+    common = [f"capture.path={scene}", "capture.start=2", "capture.frames=6", f"body.shape={shape}", "body.shape_seconds=0.2", "output.progress=false",
+              "output.overlay_every=0", "output.plots=false"]  # fmt: skip
     out = {}
     for mode in ("process", "thread"):
         with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
             cfg = compose(config_name="track", overrides=[*common, f"capture.decode={mode}"])
         info = run(cfg, tmp_path / mode)
         assert info["frames"] == 6
+        record = json.loads((tmp_path / mode / "run.json").read_text())["body_shape"]
+        assert (record is None) == (shape == "none") and (shape == "none" or record["fitted"])
         out[mode] = read_trc(tmp_path / mode / "trajectory.trc")
     assert list(out["process"].frame_numbers) == list(out["thread"].frame_numbers) == [3, 4, 5, 6, 7, 8]
     assert np.array_equal(out["process"].xyz, out["thread"].xyz)
