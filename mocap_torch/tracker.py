@@ -116,6 +116,7 @@ class Tracker:
         self._sizes = cameras.size.round().long().tolist() if len(groups) > 1 else None  # a mixed rig: each camera's (w, h)
         self._last_joints: torch.Tensor | None = None  # the previous estimate's joints: which detection is the subject
         self._person_views = -1
+        self._kept: dict[int, FrameMaps] = {}  # the start pass's maps, by frame index, for the run's own pass over those frames
         self.frames = 0
 
     @classmethod
@@ -232,13 +233,14 @@ class Tracker:
         and the next :meth:`step` (the first batch again) starts from the estimate at the
         first instead of a search.
         """
-        seen, every = [], []
+        seen, every, indices = [], [], []
         backward = self.filter.settings.start == "backward"
         for b in batches:
             maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
             res = self.filter.step(maps)
             if backward:
                 every.append(maps)
+                indices.append(getattr(b, "index", None))
             if res.seen >= min_cameras and not res.reinitialised:
                 seen.append((maps, res.pose, b.index))
         if len(seen) < 3:
@@ -252,6 +254,7 @@ class Tracker:
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
         self.reset(self._track_back(every) if backward else None)  # from the pass's last state, in the fitted body
+        self._keep(indices, every)
         return result
 
     def start_pass(self, batches) -> bool:
@@ -262,13 +265,22 @@ class Tracker:
         than two batches; the next step searches)."""
         if self.filter.settings.start != "backward":
             return False
-        every = []
+        every, indices = [], []
         for b in batches:
             every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
+            indices.append(getattr(b, "index", None))
             self.filter.step(every[-1])
         start = self._track_back(every)
         self.reset(start)
+        self._keep(indices, every)
         return start is not None
+
+    def _keep(self, indices: list, maps: list) -> None:
+        """Keep the start pass's ``maps`` of the frames ``indices`` for :meth:`step` (the run tracks those frames
+        again: their observations are not computed twice). Not with the person model, whose detections
+        (which camera sees the subject) depend on the estimate before them."""
+        if self.person is None:
+            self._kept = {int(i): m for i, m in zip(indices, maps) if i is not None}
 
     def _track_back(self, every: list) -> torch.Tensor | None:
         """From the filter's state at the last of the frames' maps ``every``, tracked back frame by frame to the
@@ -308,7 +320,8 @@ class Tracker:
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""
         t0 = time.perf_counter()
-        maps = self.maps(images, masks, present, index)
+        kept = None if index is None else self._kept.pop(int(index), None)
+        maps = kept if kept is not None else self.maps(images, masks, present, index)
         t1 = time.perf_counter()
         res = self.filter.step(maps)
         pose = res.pose

@@ -262,13 +262,22 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
 
     capture = load_capture(scene)
     tracker = Tracker.from_config(_cfg(f"capture.path={scene}", f"filter.start={start}"), capture, background=capture.background())
+    import torch
+
     fit = tracker.calibrate_shape(capture.frames(start=0, stop=20, masks=True), frames=4)
     assert fit is not None and tracker.filter.particles is None and tracker.frames == 0
     if not _starts_near_the_truth(tracker, capture, start):
+        assert not tracker._kept  # no pass back: nothing held for the run
         return
+    # the pass's maps are kept for the run's own pass over its frames, each frame's own
+    assert sorted(tracker._kept) == list(range(20))
+    for b in capture.frames(start=0, stop=20, masks=True):
+        fresh = tracker.maps(b.images, b.masks, b.present, b.index)
+        assert torch.equal(tracker._kept[b.index].silhouette, fresh.silhouette) and torch.equal(tracker._kept[b.index].distance, fresh.distance)
     batch = next(iter(capture.frames(start=0, stop=1, masks=True)))
     first = tracker.step(batch.images, batch.masks, batch.present, batch.index)
     assert first.reinitialised and tracker.filter.start_pose is None  # walked in the search's place
+    assert 0 not in tracker._kept and len(tracker._kept) == 19  # used once, then let go
 
 
 def test_the_shape_pass_measures_the_subjects_height(scene):
