@@ -317,12 +317,13 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     # the decoding process starts now: its start-up overlaps with the calibration check, the shape fit and the
     # first frame, which is read here (a child importing torch took 2-3 s, longer than the check: a 1-frame run
     # waited 2 s for it)
-    # it decodes the body-shape pass's first seconds first (which the tracker's own decoding threads slowed: they
-    # share its interpreter's lock), then the run from the second frame on
+    # it decodes the body-shape pass's first seconds but their first frame (which the tracker's own decoding
+    # threads slowed: they share its interpreter's lock), then the run from the second frame on; each pass reads
+    # its first frame itself, while the child starts or the run's first stretch is still to come
     window = _shape_window(cfg, s, capture, start, stop)
     decoder = None
     if decode == "process" and stop - start > 1:
-        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=([(start, start + window)] if window else []) + [(start + 1, stop)])
+        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=([(start + 1, start + window)] if window else []) + [(start + 1, stop)])
     try:
         # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
         calib_check = None
@@ -334,7 +335,11 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 device=device, logger=log, reduce=reduce,
             ).to_dict()  # fmt: skip
         t_shape = time.perf_counter()
-        shape_frames = (_on(b, device) for b in decoder) if decoder is not None and window else None
+        shape_frames = None
+        if decoder is not None and window:
+            shape_frames = itertools.chain(
+                capture.frames(start=start, stop=start + 1, device=device, masks=True, reduce=reduce), (_on(b, device) for b in decoder)
+            )  # fmt: skip
         shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce, shape_frames)
         t_shape = time.perf_counter() - t_shape
     except BaseException:
