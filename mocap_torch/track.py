@@ -233,13 +233,18 @@ def _background(s: TrackSettings, capture, device, out: Path, reduce: int = 1):
     return bg
 
 
+def _shape_seconds(cfg, capture, start: int, stop: int) -> int:
+    """``body.shape_seconds`` in frames of the run."""
+    return max(1, min(stop - start, round(float(cfg.body.shape_seconds) * capture.fps)))
+
+
 def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
     """How many of the first frames :func:`_body_shape` tracks: 0 where it tracks none (``body.shape=none``,
     too few frames to fit, a body file without ``filter.start=backward``)."""
     b = cfg.body
     if b.shape == "none":
         return 0
-    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    n = _shape_seconds(cfg, capture, start, stop)
     if b.shape != "auto":
         return n if n >= 2 and s.filter.start == "backward" else 0
     return n if n >= 3 else 0
@@ -256,7 +261,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if b.shape == "none":
         return None
     t0 = time.perf_counter()
-    n = max(1, min(stop - start, round(float(b.shape_seconds) * capture.fps)))
+    n = _shape_seconds(cfg, capture, start, stop)
     if batches is None:
         batches = capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce)
     if b.shape != "auto":

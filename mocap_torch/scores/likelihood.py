@@ -602,11 +602,7 @@ class Likelihood(nn.Module):
                 maps.max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, self._occluders(maps), "bilinear",
             )  # fmt: skip
             cw = torch.ones(len(maps.cameras), dtype=q.dtype, device=q.device) if maps.camera_weight is None else maps.camera_weight.to(q.dtype)
-            if pixel:
-                p = pixel_score(o.inter, o.area, maps.silhouette_area[:, None], form=p_form or s.p_form, p_max=s.p_max)
-                total = total + (p * cw[:, None]).sum(0) / T["P"]
-            if chamfer:
-                total = total + (self.C(o.distance_sum, o.count) * cw[:, None]).sum(0) / T["C"]
+            total = total + self._image_terms(o, maps.silhouette_area[:, None], cw[:, None], p_form)
         if "K" in self.selected and maps.keypoints is not None:
             joints = self.body(q, shape=shape).joints if shape is not None else None
             total = total + self.keypoints(q, maps, joints=joints).sum(1) / T["K"]
@@ -617,6 +613,18 @@ class Likelihood(nn.Module):
                 kin = self.body(q, shape=shape)
             total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
         return -total
+
+    def _image_terms(self, o: Overlap, silhouette_area: torch.Tensor, weight: torch.Tensor, p_form: str | None) -> torch.Tensor:
+        """The selected P and C of :meth:`objective` from the overlap sums ``o`` (each ``(V, P)``), summed over
+        the cameras ``(P,)`` (each camera's ``weight``), over their temperatures."""
+        s, T = self.settings, self.temperatures
+        total = 0.0
+        if o.inter is not None and "P" in self.selected:
+            p = pixel_score(o.inter, o.area, silhouette_area, form=p_form or s.p_form, p_max=s.p_max)
+            total = total + (p * weight).sum(0) / T["P"]
+        if o.distance_sum is not None and "C" in self.selected:
+            total = total + (self.C(o.distance_sum, o.count) * weight).sum(0) / T["C"]
+        return total
 
     def frames_objective(self, q: torch.Tensor, frames: "FrameStack", *, shape: torch.Tensor | None = None, p_form: str | None = None) -> torch.Tensor:
         """:meth:`objective` ``(F,)`` of each pose ``q[i]`` on its own frame ``frames.maps[i]``, without O (one pose has no displacement).
@@ -654,12 +662,8 @@ class Likelihood(nn.Module):
                 maps[0].max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union,
                 frames.occluder_depth if s.occluders else None, "bilinear",
             )  # fmt: skip
-            cw = frames.camera_weight.to(q.dtype)
-            if pixel:
-                p = pixel_score(o.inter, o.area, frames.silhouette_area[:, None], form=p_form or s.p_form, p_max=s.p_max).view(F, V)
-                total = total + (p * cw).sum(1) / T["P"]
-            if chamfer:
-                total = total + (self.C(o.distance_sum, o.count).view(F, V) * cw).sum(1) / T["C"]
+            o = Overlap(*(None if x is None else x.view(F, V).t() for x in o))  # (V, F): frame f's cameras, its pose
+            total = total + self._image_terms(o, frames.silhouette_area.view(F, V).t(), frames.camera_weight.t().to(q.dtype), p_form)
         if "K" in self.selected:
             joints = None if shape is None else (kin if kin is not None else self.body(q, shape=shape)).joints
             zero = torch.zeros((), dtype=q.dtype, device=q.device)
