@@ -240,13 +240,13 @@ def _shape_seconds(cfg, capture, start: int, stop: int) -> int:
 
 def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
     """How many of the first frames :func:`_body_shape` tracks: 0 where it tracks none (``body.shape=none``,
-    too few frames to fit, a body file with ``filter.start=search``)."""
+    too few frames to fit, a body file without ``filter.start=backward``)."""
     b = cfg.body
     if b.shape == "none":
         return 0
     n = _shape_seconds(cfg, capture, start, stop)
     if b.shape != "auto":
-        return n if n >= 2 and s.filter.start in ("backward", "reuse") else 0
+        return n if n >= 2 and s.filter.start == "backward" else 0
     return n if n >= 3 else 0
 
 
@@ -374,7 +374,6 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             for name, why in batch.dropped:
                 per = skipped.setdefault(name, {})
                 per[why] = per.get(why, 0) + 1
-            ahead = tracker.tracked(batch.index)  # filter.start=reuse: the start pass's estimate, handed on
             f = tracker.step(batch.images, batch.masks, batch.present, batch.index, (n for n, _ in batch.dropped))
             guard.check()
             for k, v in f.timings.items():
@@ -389,8 +388,6 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 t_stage["checkpoints"] += time.perf_counter() - t3
             bar.update(1)
             t_wait = time.perf_counter()
-            if ahead:
-                continue  # the steady rate is the run's own tracking
             t_done.append(t_wait)
             if len(t_done) == STEADY_AFTER:  # the stage times from here on are the steady state's
                 at_steady = {**t_stage, **{f"likelihood.{k}": v for k, v in lik.timings.items()}}
@@ -429,7 +426,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     for k, v in lik.timings.items():
         t_stage[f"likelihood.{k}"] = v
     writer.results(sm.joints, frames, sm.status)
-    tracked_fps = F / (elapsed + t_shape)  # the body-shape stage tracks the first seconds (filter.start=reuse: for the run)
+    tracked_fps = F / elapsed
     skipped_summary = {n: {"frames": sum(skipped[n].values()), **skipped[n]} for n in names if n in skipped}
     fps_steady = steady_fps(t_done)
     summary = {

@@ -20,7 +20,6 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -118,7 +117,6 @@ class Tracker:
         self._last_joints: torch.Tensor | None = None  # the previous estimate's joints: which detection is the subject
         self._person_views = -1
         self._kept: dict[int, FrameMaps] = {}  # the start pass's maps, by frame index, for the run's own pass over those frames
-        self._done: dict[int, TrackedFrame] = {}  # filter.start=reuse: the start pass's estimates, by frame index, which step hands on
         self.frames = 0
 
     @classmethod
@@ -233,20 +231,16 @@ class Tracker:
         measured and used. With the filter's ``start="backward"`` the
         particles are then tracked back through those batches, from the last to the first,
         and the next :meth:`step` (the first batch again) starts from the estimate at the
-        first instead of a search. With ``start="reuse"`` the estimates of that pass back are
-        what :meth:`step` returns for those batches' frames (their images are not looked at
-        again), and the filter goes on, at the last one, from the particles the pass forwards
-        ended with (:meth:`~mocap_torch.filter.FactoredFilter.restore`), in the fitted body.
+        first instead of a search.
         """
-        seen, every, indices, views = [], [], [], []
-        backward = self.filter.settings.start in ("backward", "reuse")
+        seen, every, indices = [], [], []
+        backward = self.filter.settings.start == "backward"
         for b in batches:
             maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
             res = self.filter.step(maps)
             if backward:
                 every.append(maps)
                 indices.append(getattr(b, "index", None))
-                views.append(self._person_views)
             if res.seen >= min_cameras and not res.reinitialised:
                 seen.append((maps, res.pose, b.index))
         if len(seen) < 3:
@@ -259,10 +253,8 @@ class Tracker:
         result.height = sized
         result.frames = tuple(int(seen[i][2]) for i in pick)
         self.body.set_shape(result.shape)
-        if backward:
-            self._track_back(every, indices, views)  # from the pass's last state, in the fitted body
-        else:
-            self.reset()
+        self.reset(self._track_back(every) if backward else None)  # from the pass's last state, in the fitted body
+        self._keep(indices, every)
         return result
 
     def start_pass(self, batches) -> bool:
@@ -271,15 +263,17 @@ class Tracker:
         does without the fit, so that the next :meth:`step` (the first batch again) starts from the
         estimate there instead of a search. Returns whether it did (False: ``start="search"``, or fewer
         than two batches; the next step searches)."""
-        if self.filter.settings.start not in ("backward", "reuse"):
+        if self.filter.settings.start != "backward":
             return False
-        every, indices, views = [], [], []
+        every, indices = [], []
         for b in batches:
             every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
             indices.append(getattr(b, "index", None))
-            views.append(self._person_views)
             self.filter.step(every[-1])
-        return self._track_back(every, indices, views)
+        start = self._track_back(every)
+        self.reset(start)
+        self._keep(indices, every)
+        return start is not None
 
     def _keep(self, indices: list, maps: list) -> None:
         """Keep the start pass's ``maps`` of the frames ``indices`` for :meth:`step` (the run tracks those frames
@@ -288,53 +282,15 @@ class Tracker:
         if self.person is None:
             self._kept = {int(i): m for i, m in zip(indices, maps) if i is not None}
 
-    def _track_back(self, every: list, indices: list, views: list) -> bool:
-        """The start pass's way back: from the filter's state at the last of the frames' maps ``every``
-        (of the frames ``indices``, the person model's ``views`` of each), tracked back frame by frame to
-        the first. Returns whether it went back (False for fewer than two frames: the next step searches).
-
-        ``start="backward"``: the filter is reset, and the next :meth:`step` (the first frame again)
-        starts from the estimate at the first frame. ``start="reuse"``: those estimates are the
-        run's (:attr:`_done`, handed on by :meth:`step`), and the filter goes on at the last frame
-        from the state it had there before the way back. A frame the way back searched for anew
-        (``reinit``) starts a track that runs to the first frame."""
-        reuse = self.filter.settings.start == "reuse" and len(every) >= 2 and None not in indices
-        ahead = self.filter.state() if reuse else None
-        done: dict[int, TrackedFrame] = {}
+    def _track_back(self, every: list) -> torch.Tensor | None:
+        """From the filter's state at the last of the frames' maps ``every``, tracked back frame by frame to the
+        first: the estimate there (None for fewer than two frames)."""
         start = None
         self.filter.history.clear()
         self.filter.backward = True
-        for maps, index, seen_by in zip(reversed(every[:-1]), reversed(indices[:-1]), reversed(views[:-1])):
-            res = self.filter.step(maps)
-            start = res.pose
-            if reuse:
-                done[int(index)] = self._result(res, int(index), (), {}, seen_by)
-        if not reuse:
-            self.reset(start)
-            self._keep(indices, every)
-            return start is not None
-        self.reset()
-        self.filter.restore(ahead)  # the last frame is tracked again in the fitted body, as the run's first
-        last = ahead["history"][-1] if ahead["history"] else None
-        self._last_joints = None if last is None else self.body.joints(last[None])[0].detach()
-        self._done = done
-        self._keep(indices[-1:], every[-1:])
-        return True
-
-    def _result(self, res, index: int, skipped, timings: dict, person_views: int) -> TrackedFrame:
-        """A filter step's :class:`TrackedFrame` (``timings``: the stages before the filter's)."""
-        pose = res.pose
-        joints = self.body.joints(pose[None])[0]
-        flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
-        t0 = time.perf_counter()
-        if self._owners is None:
-            self._owners = joint_factors(self.body)
-        spread = factor_spread(self.body, self.filter.stages, self._owners)  # the particles' spread per joint, cm
-        timings = {**timings, **res.timings, "spread": time.perf_counter() - t0}
-        return TrackedFrame(
-            index, pose.cpu(), joints.cpu(), res.fit, res.ess, res.seen, res.reinitialised, res.turned, flag,
-            tuple(skipped), timings, person_views, spread.cpu(),
-        )  # fmt: skip
+        for maps in reversed(every[:-1]):
+            start = self.filter.step(maps).pose
+        return start
 
     def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> tuple[torch.Tensor, dict]:
         """:meth:`calibrate_shape`'s ``height``: the body scaled to the silhouettes' height where ``mode``
@@ -361,22 +317,26 @@ class Tracker:
             record["scaled"] = round(r, 4)
         return poses, record
 
-    def tracked(self, index: int | None) -> bool:
-        """Whether :meth:`step` hands on the start pass's estimate of frame ``index`` (``filter.start=reuse``)."""
-        return index is not None and int(index) in self._done
-
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""
-        done = None if index is None else self._done.pop(int(index), None)
-        if done is not None:  # filter.start=reuse: tracked by the start pass, whose cost its stage holds
-            self.frames += 1
-            return dataclasses.replace(done, cameras_skipped=tuple(skipped), timings={})
         t0 = time.perf_counter()
         kept = None if index is None else self._kept.pop(int(index), None)
         maps = kept if kept is not None else self.maps(images, masks, present, index)
         t1 = time.perf_counter()
-        out = self._result(self.filter.step(maps), self.frames if index is None else int(index), skipped, {"observations": t1 - t0}, self._person_views)
+        res = self.filter.step(maps)
+        pose = res.pose
+        joints = self.body.joints(pose[None])[0]
+        flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
+        t2 = time.perf_counter()
+        if self._owners is None:
+            self._owners = joint_factors(self.body)
+        spread = factor_spread(self.body, self.filter.stages, self._owners)  # the particles' spread per joint, cm
+        timings = {"observations": t1 - t0, **res.timings, "spread": time.perf_counter() - t2}
         # the next frame's detections must agree with this estimate, unless too few cameras saw it
-        self._last_joints = None if out.flag == "unseen" else out.joints.to(self.cameras.device)
+        self._last_joints = None if flag == "unseen" else joints.detach()
+        out = TrackedFrame(
+            self.frames if index is None else int(index), pose.cpu(), joints.cpu(), res.fit, res.ess, res.seen,
+            res.reinitialised, res.turned, flag, tuple(skipped), timings, self._person_views, spread.cpu(),
+        )  # fmt: skip
         self.frames += 1
         return out

@@ -41,7 +41,7 @@ __all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose",
 ESTIMATES = ("mean", "best")
 PREDICTIONS = ("none", "velocity")
 ROOT_PARTS = ("whole", "own")
-STARTS = ("search", "backward", "reuse")
+STARTS = ("search", "backward")
 
 
 @dataclass(frozen=True)
@@ -105,10 +105,7 @@ class FilterSettings:
             A subject's facing is clearest once they walk, and the search's pick at a still
             start is close to a coin toss. ``backward`` is the default: over two draws of the
             accuracy suite it lowered the full body's MPJPE from 180 to 163 mm (and 146 to 139
-            on paper8's scenes), see the README. ``"reuse"``: as ``backward``, but the pass back's
-            estimates are the run's for those frames, and the run goes on from the pass's last
-            frame with the particles the pass forwards ended with (:meth:`FactoredFilter.state`):
-            the first seconds are tracked twice instead of three times.
+            on paper8's scenes), see the README.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -351,23 +348,6 @@ class FactoredFilter:
         n = self.diffusion.count
         self.particles = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
         self.log_w = torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
-
-    def state(self) -> dict:
-        """What :meth:`restore` needs to go on from this frame: the particles, their weights, the
-        estimates' history and the counters (not the random generator: going on is another draw)."""
-        return {
-            "particles": None if self.particles is None else self.particles.clone(),
-            "log_w": None if self.log_w is None else self.log_w.clone(), "history": list(self.history),
-            "low_fit": self._low_fit, "since_turn": self._since_turn,
-        }  # fmt: skip
-
-    def restore(self, state: dict) -> None:
-        """Go on from a :meth:`state`, forwards in time (the next frame is the one after its frame)."""
-        self.particles, self.log_w = state["particles"], state["log_w"]
-        self.history = list(state["history"])
-        self._low_fit, self._since_turn = state["low_fit"], state["since_turn"]
-        self.backward = False
-        self.start_pose = None
 
     def displacement(self) -> torch.Tensor | None:
         """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None
