@@ -126,6 +126,7 @@ _LATER_KEYS = {
     ("body", "shape_groups"): ["thigh+shin"],  # the legs only, fixed before it was an option
     ("likelihood", "p_max"): None,  # the paper's P uncapped
     ("likelihood", "floor"): None,  # no floor term
+    ("filter", "ensemble"): 1,  # one filter
 }  # fmt: skip
 # the keys that mean nothing while such a key is at that value: left out with it
 _DEPENDENT = {

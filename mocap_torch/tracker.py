@@ -20,6 +20,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -100,13 +101,18 @@ class Tracker:
             subject counts: a camera's detection is used only while it agrees with
             the previous estimate (:func:`~mocap_torch.observe.person.agrees_with_estimate`;
             every detection at the start and after a frame fewer than two cameras saw).
+        others: the ensemble's other filters (``filter.ensemble``): from :meth:`step`'s start they
+            track beside ``filter``, on the same maps, and each frame's result is the one that
+            fits the silhouettes best. The start pass (:meth:`calibrate_shape`, :meth:`start_pass`)
+            is ``filter``'s alone; every filter starts from where it ends.
     """
 
     def __init__(
         self, body: BodyModel, observer: ObservationModel, likelihood: Likelihood, filter: FactoredFilter, cameras: Cameras, obstacles=(),
-        person: PersonDetections | None = None,
+        person: PersonDetections | None = None, others=(),
     ):  # fmt: skip
         self.body, self.observer, self.likelihood, self.filter = body, observer, likelihood, filter
+        self.filters = (filter, *others)
         self.cameras = cameras
         self.obstacles = tuple(obstacles or ())
         self.person = person
@@ -136,9 +142,10 @@ class Tracker:
         device = cameras.device
         body = load_body(s.body, height=s.height if s.height is not None else height, device=device)
         likelihood = Likelihood(body, s.likelihood, compile=s.compile, profile=s.profile, native=s.native)
-        filt = FactoredFilter(body, likelihood, s.diffusion, fps, s.filter, seed=seed)
+        # the ensemble's filters: each its own random draws (seeds far apart: another run's seed is not one of them)
+        filters = [FactoredFilter(body, likelihood, s.diffusion, fps, s.filter, seed=seed + 7919 * k) for k in range(s.filter.ensemble)]
         observer = ObservationModel(s.observe, background=background).to(device)
-        return cls(body, observer, likelihood, filt, cameras, obstacles, person)
+        return cls(body, observer, likelihood, filters[0], cameras, obstacles, person, filters[1:])
 
     @classmethod
     def from_config(cls, cfg, capture, device=None, background: torch.Tensor | None = None) -> "Tracker":
@@ -208,7 +215,8 @@ class Tracker:
     def reset(self, start_pose: torch.Tensor | None = None) -> None:
         """Forget the filter's state: the next frame is searched for anew (``start_pose``: see
         :meth:`~mocap_torch.filter.FactoredFilter.forget`)."""
-        self.filter.forget(start_pose)
+        for f in self.filters:
+            f.forget(start_pose)
         self._last_joints = None
         self.frames = 0
 
@@ -323,14 +331,21 @@ class Tracker:
         kept = None if index is None else self._kept.pop(int(index), None)
         maps = kept if kept is not None else self.maps(images, masks, present, index)
         t1 = time.perf_counter()
-        res = self.filter.step(maps)
+        results = [(f.step(maps), f.stages) for f in self.filters]
+        res, stages = max(results, key=lambda r: r[0].fit)  # the ensemble's estimate that fits best (the first of equals)
+        if len(results) > 1:  # what every filter of the ensemble cost
+            timings: dict = {}
+            for r, _ in results:
+                for k, v in r.timings.items():
+                    timings[k] = timings.get(k, 0.0) + v
+            res = dataclasses.replace(res, timings=timings)
         pose = res.pose
         joints = self.body.joints(pose[None])[0]
         flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
         t2 = time.perf_counter()
         if self._owners is None:
             self._owners = joint_factors(self.body)
-        spread = factor_spread(self.body, self.filter.stages, self._owners)  # the particles' spread per joint, cm
+        spread = factor_spread(self.body, stages, self._owners)  # the particles' spread per joint, cm (of the filter kept)
         timings = {"observations": t1 - t0, **res.timings, "spread": time.perf_counter() - t2}
         # the next frame's detections must agree with this estimate, unless too few cameras saw it
         self._last_joints = None if flag == "unseen" else joints.detach()

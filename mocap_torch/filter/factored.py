@@ -106,6 +106,12 @@ class FilterSettings:
             start is close to a coin toss. ``backward`` is the default: over two draws of the
             accuracy suite it lowered the full body's MPJPE from 180 to 163 mm (and 146 to 139
             on paper8's scenes), see the README.
+        ensemble: how many filters track side by side (:class:`~mocap_torch.tracker.Tracker`), each from
+            the same start with its own random draws and its own particles, on the same maps; each
+            frame's output is the estimate of the one that fits the silhouettes best (its ``fit``).
+            Runs of one capture with different seeds differ by tens of mm (the filter is chaotic),
+            and the fit tells the better draw more often than not (see the README). Each filter
+            costs its own filtering and refinement. 1: one filter, as the paper.
         refine, refine_steps, refine_step_size, refine_k, refine_prior, refine_blur:
             gradient refinement of the frame's estimate (:class:`~mocap_torch.refine.RefineSettings`:
             ``mode``, ``steps``, ``step_size``, ``k``, ``prior``, ``blur``). On by default
@@ -130,6 +136,7 @@ class FilterSettings:
     turn_every: int = 10
     turn_margin: float = 5.0
     start: str = "backward"
+    ensemble: int = 1
     refine: str = "estimate"
     refine_steps: int = RefineSettings.steps  # the refinement's own defaults, stated there
     refine_step_size: float = RefineSettings.step_size
@@ -155,7 +162,7 @@ class FilterSettings:
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
-        for k in ("orientation_lag", "lost_frames", "init_passes"):
+        for k in ("orientation_lag", "lost_frames", "init_passes", "ensemble"):
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
             check_positive(getattr(self, k), k)
