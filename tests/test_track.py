@@ -105,6 +105,7 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("body.shape_spread=1.5", "shape_spread"),
         ("body.shape_groups=[thigh+-shin]", "shape_groups"),
         ("body.shape_groups=[thigh,wing]", "wing not a segment"),
+        ("filter.ensemble=0", "filter.ensemble"),
     ]:
         with pytest.raises(ConfigError, match=words):
             run(_cfg(f"capture.path={scene}", override), tmp_path / "x")
@@ -278,6 +279,46 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
     first = tracker.step(batch.images, batch.masks, batch.present, batch.index)
     assert first.reinitialised and tracker.filter.start_pose is None  # walked in the search's place
     assert 0 not in tracker._kept and len(tracker._kept) == 19  # used once, then let go
+
+
+def test_the_ensemble_keeps_the_estimate_that_fits_best(scene):
+    """``filter.ensemble=3``: three filters, each its own draws, track the same frames from the same start;
+    each frame's result is the pose of the one whose estimate fits the silhouettes best, and its
+    timings are all three filters'. The first filter tracks as a single one does, to the bit."""
+    import torch
+
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+
+    capture = load_capture(scene)
+    tracker = Tracker.from_config(_cfg(f"capture.path={scene}", "filter.ensemble=3"), capture, background=capture.background())
+    assert len(tracker.filters) == 3 and tracker.filters[0] is tracker.filter
+    seen = []
+    for f in tracker.filters:
+        step = f.step
+
+        def record(maps, step=step):
+            res = step(maps)
+            seen.append(res)
+            return res
+
+        f.step = record
+    kept = []
+    for b in capture.frames(start=0, stop=12, masks=True):
+        frame = tracker.step(b.images, b.masks, b.present, b.index)
+        results, seen[:] = list(seen), []
+        assert len(results) == 3
+        best = max(range(3), key=lambda k: results[k].fit)
+        kept.append(best)
+        assert torch.equal(frame.pose, results[best].pose.cpu()) and frame.fit == results[best].fit
+        assert frame.timings["likelihood"] == pytest.approx(sum(r.timings["likelihood"] for r in results))
+    a, b_, c = (f.particles for f in tracker.filters)
+    assert not torch.equal(a, b_) and not torch.equal(a, c)  # their own draws
+    single = Tracker.from_config(_cfg(f"capture.path={scene}"), capture, background=capture.background())
+    for b in capture.frames(start=0, stop=12, masks=True):
+        single.step(b.images, b.masks, b.present, b.index)
+    assert torch.equal(single.filter.particles, a) and torch.equal(single.filter.history[-1], tracker.filter.history[-1])
+    assert len(set(kept)) > 1, kept  # on this walk the best is not always the same filter
 
 
 def test_the_shape_pass_measures_the_subjects_height(scene):
