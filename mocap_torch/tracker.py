@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import torch
@@ -334,11 +335,10 @@ class Tracker:
         results = [(f.step(maps), f.stages) for f in self.filters]
         res, stages = max(results, key=lambda r: r[0].fit)  # the ensemble's estimate that fits best (the first of equals)
         if len(results) > 1:  # what every filter of the ensemble cost
-            timings: dict = {}
+            summed = Counter()
             for r, _ in results:
-                for k, v in r.timings.items():
-                    timings[k] = timings.get(k, 0.0) + v
-            res = dataclasses.replace(res, timings=timings)
+                summed.update(r.timings)
+            res = dataclasses.replace(res, timings=dict(summed))
         pose = res.pose
         joints = self.body.joints(pose[None])[0]
         flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
