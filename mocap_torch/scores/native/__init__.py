@@ -48,8 +48,11 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("lattice.c")
 # -ffp-contract=off: no fused multiply-add, so each operation rounds as the tensor path's does;
-# -march=native: the particles of a tile in this CPU's widest vectors (2.5x the speed of SSE2 here)
-FLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno")
+# -march=native: the particles of a tile in this CPU's widest vectors (2.5x the speed of SSE2 here);
+# -fno-trapping-math: the lanes' selects (clamps, cover tests, off-image reads) computed both ways and
+# blended, which lets gcc vectorise those loops at all (with traps assumed it kept them scalar, with
+# branches: a third of the speed); the values are the same, each operation rounds as before
+FLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math")
 MAX_PARTS = 64  # lattice.c's MAX_PARTS
 
 _lib = None
@@ -89,7 +92,7 @@ def _build(openmp: bool) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
     os.close(fd)
     try:
-        cmd = [cc, *FLAGS, *(["-fopenmp"] if openmp else []), "-o", tmp, str(SOURCE), "-lm"]
+        cmd = [cc, *FLAGS, *(["-fopenmp"] if openmp else ["-fopenmp-simd"]), "-o", tmp, str(SOURCE), "-lm"]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if r.returncode != 0:
             raise OSError(f"{' '.join(cmd)} failed: {r.stderr.strip()[-500:]}")

@@ -7,7 +7,9 @@
    particle of the tile, their bounding boxes overlap (elsewhere no point of one lies in the other).
    The arithmetic follows the tensor path operation by operation, in float32 (no fused multiply-add:
    built with -ffp-contract=off), so that the points land on the same pixels; the sums are kept in
-   double. Compiled and loaded by mocap_torch/scores/native/__init__.py (ctypes, no torch headers). */
+   double. Within a tested pair, a station of one part skips the other where none of its points can lie in
+   the other's box (reach()). The lanes' loops are written without branches (and built with
+   -fno-trapping-math) so that gcc vectorises them. Compiled and loaded by mocap_torch/scores/native/__init__.py (ctypes, no torch headers). */
 
 #include <math.h>
 #include <stddef.h>
@@ -27,18 +29,23 @@ typedef struct {
 
 static inline float clampf(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* image (H, W) at the pixel nearest (x, y), round half to even as torch.round; off the image: outside */
+/* image (H, W) at the pixel nearest (x, y), round half to even as torch.round; off the image: outside. Without
+   a branch (pixel 0 read and dropped off the image), so that the lanes' loops vectorise as one gather; int
+   indices: a plane has fewer than 2^31 pixels. */
 static inline float read_nearest(const float *img, int H, int W, float x, float y, float outside) {
     float u = nearbyintf(x), v = nearbyintf(y);
-    if (!(u >= 0.0f && u <= (float)(W - 1) && v >= 0.0f && v <= (float)(H - 1))) return outside;
-    return img[(int64_t)v * W + (int64_t)u];
+    int in = (u >= 0.0f) & (u <= (float)(W - 1)) & (v >= 0.0f) & (v <= (float)(H - 1));
+    float value = img[in ? (int)v * W + (int)u : 0];
+    return in ? value : outside;
 }
 
 /* cover[b] += presence of part q where it holds point (x[b], y[b]) (the tensor path's covered()) */
 static inline void add_cover(const Part *q, const float *x, const float *y, float margin, float *cover) {
     int meet = 0; /* no point of the tile in q's box: q covers none of them */
+#pragma omp simd reduction(|:meet)
     for (int b = 0; b < B; ++b) meet |= (x[b] >= q->x0[b]) & (x[b] <= q->x1[b]) & (y[b] >= q->y0[b]) & (y[b] <= q->y1[b]);
     if (!meet) return;
+#pragma omp simd
     for (int b = 0; b < B; ++b) {
         float t = ((x[b] - q->ax[b]) * q->ex[b] + (y[b] - q->ay[b]) * q->ey[b]) / q->len2[b];
         t = clampf(t, 0.0f, 1.0f);
@@ -47,6 +54,35 @@ static inline void add_cover(const Part *q, const float *x, const float *y, floa
         float rr = (r * r) * (r > 0.0f ? 1.0f : 0.0f);
         cover[b] += ((dx * dx + dy * dy) < rr) ? q->w[b] : 0.0f;
     }
+}
+
+/* Bit i set where some particle of the tile can have a point of part p at station i of n (along the axis, at
+   (i + 0.5) / n, as station() places them) in part q's box: the points of a station lie within the larger
+   radius of p of its centre on the axis, so elsewhere q holds none of them and is not tested there. The
+   centre is computed as station() computes it; the reach is widened a little against rounding. */
+static inline uint64_t reach(const Part *p, const Part *q, int n, const float *rl) {
+    if (n > 64) return ~(uint64_t)0;
+    uint64_t bits = 0;
+    for (int i = 0; i < n; ++i) {
+        float along = ((float)i + 0.5f) / (float)n;
+        int meet = 0;
+#pragma omp simd reduction(|:meet)
+        for (int b = 0; b < B; ++b) {
+            float ell = along * p->total[b] - p->r0[b];
+            float cx = p->ax[b] + ell * p->ux[b], cy = p->ay[b] + ell * p->uy[b];
+            meet |= (cx + rl[b] >= q->x0[b]) & (cx - rl[b] <= q->x1[b]) & (cy + rl[b] >= q->y0[b]) & (cy - rl[b] <= q->y1[b]);
+        }
+        if (meet) bits |= (uint64_t)1 << i;
+    }
+    return bits;
+}
+
+/* the parts of ``near`` whose bit ``i`` is set in ``mask``, into ``sel``; returns how many */
+static inline int select_near(const int *near, const uint64_t *mask, int n_near, int i, int *sel) {
+    int n = 0;
+    for (int k = 0; k < n_near; ++k)
+        if ((mask[k] >> i) & 1) sel[n++] = near[k];
+    return n;
 }
 
 /* cover[b]: how many of the parts ``near`` (their presence summed) hold the tile's points */
@@ -66,6 +102,7 @@ static inline void hide_occluded(const Part *p, const float *O, int H, int W, co
 /* the points of capsule_lattice() (mocap_torch.render.raster) at one station ``along`` and offset ``across`` */
 static inline void station(const Part *p, float along, float across, float n_along, float across_cell, float *x, float *y, float *area,
                            float *frac) {
+#pragma omp simd
     for (int b = 0; b < B; ++b) {
         float ell = along * p->total[b] - p->r0[b];
         float f = clampf(ell / p->length[b], 0.0f, 1.0f);
@@ -145,19 +182,35 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                     if (meet) near[n_near++] = j;
                 }
             }
+            /* per near part, the stations whose points can lie in it (the rest skip it: it adds 0 there) */
+            uint64_t near_pix[MAX_PARTS], near_out[MAX_PARTS];
+            int sel[MAX_PARTS], n_sel;
+            if (n_near) {
+                float rl[B];
+                for (int b = 0; b < B; ++b) {
+                    float r0 = fabsf(p->r0[b]), r1 = fabsf(p->r1[b]);
+                    rl[b] = (r0 > r1 ? r0 : r1) * 1.001f + 1e-2f;
+                }
+                for (int k = 0; k < n_near; ++k) {
+                    near_pix[k] = pixel ? reach(p, &parts[near[k]], n_along, rl) : 0;
+                    near_out[k] = chamfer ? reach(p, &parts[near[k]], n_outline, rl) : 0;
+                }
+            }
             if (pixel) {
                 for (int ia = 0; ia < n_along; ++ia) {
                     float along = ((float)ia + 0.5f) / (float)n_along;
+                    n_sel = n_near ? select_near(near, near_pix, n_near, ia, sel) : 0;
                     for (int ic = 0; ic < n_across; ++ic) {
                         float across = -1.0f + (2.0f * (float)ic + 1.0f) / (float)n_across;
                         station(p, along, across, (float)n_along, across_cell, x, y, a, frac);
                         for (int b = 0; b < B; ++b) wt[b] = a[b] * p->w[b];
                         if (O) hide_occluded(p, O, H, W, x, y, frac, wt);
-                        if (n_near) {
-                            covers(parts, near, n_near, x, y, 0.0f, cover);
+                        if (n_sel) {
+                            covers(parts, sel, n_sel, x, y, 0.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = wt[b] / (1.0f + cover[b]);
                         }
-                        for (int b = 0; b < nb; ++b) {
+#pragma omp simd /* every lane: those past the last particle have no presence, and their sums are not written */
+                        for (int b = 0; b < B; ++b) {
                             s_area[b] += wt[b];
                             s_inter[b] += read_nearest(S, H, W, x[b], y[b], 0.0f) * wt[b];
                         }
@@ -167,15 +220,17 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
             if (chamfer) {
                 for (int it = 0; it < n_outline; ++it) {
                     float along = ((float)it + 0.5f) / (float)n_outline;
+                    n_sel = n_near ? select_near(near, near_out, n_near, it, sel) : 0;
                     for (int side = 0; side < 2; ++side) {
                         station(p, along, side == 0 ? 1.0f : -1.0f, (float)n_outline, 2.0f, x, y, a, frac);
                         for (int b = 0; b < B; ++b) wt[b] = p->w[b];
                         if (O) hide_occluded(p, O, H, W, x, y, frac, wt);
-                        if (n_near) {
-                            covers(parts, near, n_near, x, y, 1.0f, cover);
+                        if (n_sel) {
+                            covers(parts, sel, n_sel, x, y, 1.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = cover[b] == 0.0f ? wt[b] : 0.0f;
                         }
-                        for (int b = 0; b < nb; ++b) {
+#pragma omp simd
+                        for (int b = 0; b < B; ++b) {
                             s_d[b] += read_nearest(D, H, W, x[b], y[b], max_distance) * wt[b];
                             s_n[b] += wt[b];
                         }
