@@ -93,10 +93,12 @@ static inline void covers(const Part *parts, const int *near, int n_near, const 
 
 /* wt[b] = 0 where a known obstacle stands in front of part p's point (0.15 m margin, as the tensor path) */
 static inline void hide_occluded(const Part *p, const float *O, int H, int W, const float *x, const float *y, const float *frac, float *wt) {
+    float keep[B]; /* apart from wt: gcc vectorises the gather only where no store may alias what it reads */
     for (int b = 0; b < B; ++b) {
         float z = p->z0[b] + frac[b] * (p->z1[b] - p->z0[b]);
-        wt[b] = wt[b] * (read_nearest(O, H, W, x[b], y[b], INFINITY) > z - 0.15f ? 1.0f : 0.0f);
+        keep[b] = read_nearest(O, H, W, x[b], y[b], INFINITY) > z - 0.15f ? 1.0f : 0.0f;
     }
+    for (int b = 0; b < B; ++b) wt[b] = wt[b] * keep[b];
 }
 
 /* the points of capsule_lattice() (mocap_torch.render.raster) at one station ``along`` and offset ``across`` */
