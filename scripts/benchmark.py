@@ -47,6 +47,8 @@ from pathlib import Path
 
 import torch
 
+from mocap_torch import bookkeeping
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data" / "sequenceB_1"
 
@@ -67,6 +69,7 @@ def machine() -> dict:
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "python": platform.python_version(),
         "load_average": os.getloadavg()[0],
+        "git_commit": bookkeeping.git_commit(),  # of the mocap_torch measured (a checkout's own with PYTHONPATH)
     }
 
 
