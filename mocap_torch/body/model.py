@@ -106,6 +106,16 @@ def _mm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return A @ B
 
 
+def _take(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[:, index]``. Where no gradient flows, eager, as ``index_select`` (the same values; on the CPU
+    indexing along the second dimension took 4-7 times as long, most of a forward kinematics pass over
+    a filter's particles); where one does, or under torch.compile, as indexing, so that the backward
+    passes and the traced graphs are the ones they were."""
+    if torch.compiler.is_compiling() or (torch.is_grad_enabled() and x.requires_grad):
+        return x[:, index]
+    return x.index_select(1, index)
+
+
 class BodyModel:
     """A body model: kinematic chain, parts, markers, limits, speeds and factor tree.
 
@@ -504,18 +514,18 @@ class BodyModel:
         c, s = torch.cos(ang)[..., None, None], torch.sin(ang)[..., None, None]
         Rj = self._rev_I + s * self._rev_K + (1.0 - c) * self._rev_KK  # (P, n_rev, 3, 3)
         R_rev = _mm(self.off_R[self._rev_frame], Rj)  # (P, n_rev, 3, 3)
-        R_loc = torch.cat([self.off_R.expand(P, -1, -1, -1), R_rev], 1)[:, self._loc_index]
+        R_loc = _take(torch.cat([self.off_R.expand(P, -1, -1, -1), R_rev], 1), self._loc_index)
         t_pris = off_t[self._pris_frame] + self._pris_dir * q[:, self._pris_dof, None]  # (P, n_pris, 3)
-        t_loc = torch.cat([off_t.expand(P, -1, -1), t_pris], 1)[:, self._tloc_index]
-        Rs = [R_loc[:, self._levels[0]]]
-        ts = [t_loc[:, self._levels[0]]]
+        t_loc = _take(torch.cat([off_t.expand(P, -1, -1), t_pris], 1), self._tloc_index)
+        Rs = [_take(R_loc, self._levels[0])]
+        ts = [_take(t_loc, self._levels[0])]
         for lvl, par in zip(self._levels[1:], self._level_parent[1:]):
             # every parent is in the level just above
-            Rp, tp = Rs[-1][:, par], ts[-1][:, par]
-            Rs.append(_mm(Rp, R_loc[:, lvl]))
-            ts.append(tp + _mm(Rp, t_loc[:, lvl, :, None])[..., 0])
-        R = torch.cat(Rs, 1)[:, self._frame_order]
-        t = torch.cat(ts, 1)[:, self._frame_order]
+            Rp, tp = _take(Rs[-1], par), _take(ts[-1], par)
+            Rs.append(_mm(Rp, _take(R_loc, lvl)))
+            ts.append(tp + _mm(Rp, _take(t_loc, lvl)[:, :, :, None])[..., 0])
+        R = _take(torch.cat(Rs, 1), self._frame_order)
+        t = _take(torch.cat(ts, 1), self._frame_order)
         return R, t
 
     def forward(self, q: torch.Tensor, shape: torch.Tensor | None = None) -> Kinematics:
@@ -526,17 +536,18 @@ class BodyModel:
         else:
             off_t, pts, radii, markers = self.geometry(shape)
         R, t = self.link_frames(q, off_t)
-        Rm, tm = R[:, self.marker_link], t[:, self.marker_link]
+        Rm, tm = _take(R, self.marker_link), _take(t, self.marker_link)
         joints = (Rm @ markers[..., None])[..., 0] + tm
-        Rp, tp = R[:, self.part_link], t[:, self.part_link]
+        Rp, tp = _take(R, self.part_link), _take(t, self.part_link)
         axes = torch.einsum("plij,lkj->plki", Rp, pts) + tp[:, :, None]
         return Kinematics(joints=joints, axes=axes, radii=radii, rotations=R, translations=t)
 
     __call__ = forward
 
     def joints(self, q: torch.Tensor) -> torch.Tensor:
-        """Joint positions ``(P, J, 3)``."""
-        return self.forward(q).joints
+        """Joint positions ``(P, J, 3)``: :meth:`forward`'s, without the parts' axes."""
+        R, t = self.link_frames(q, self.off_t)
+        return (_take(R, self.marker_link) @ self.marker_pts[..., None])[..., 0] + _take(t, self.marker_link)
 
 
 def load_body(name: str = "paper8", height: float | None = None, dtype=torch.float32, device=None, shape: Mapping[str, float] | None = None) -> BodyModel:
