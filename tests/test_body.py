@@ -76,6 +76,26 @@ def test_batched_equals_loop(name):
     assert T.shape == (7, m.L, 4, 4)
 
 
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_gathers_without_gradient_give_the_same_kinematics(name):
+    """Forward kinematics gathers with ``index_select`` where no gradient flows and indexes where one
+    does: the frames, joints and axes are the same to the bit either way, and ``joints`` is ``forward``'s."""
+    body = load_body(name)
+    g = torch.Generator().manual_seed(4)
+    q = body.clamp(body.zero_pose(37) + 0.5 * torch.randn(37, body.D, generator=g))
+    with torch.no_grad():
+        R0, t0 = body.link_frames(q)
+        k0, j0 = body.forward(q), body.joints(q)
+    qg = q.clone().requires_grad_(True)
+    R1, t1 = body.link_frames(qg)
+    k1 = body.forward(qg)
+    assert torch.equal(R0, R1.detach()) and torch.equal(t0, t1.detach())
+    assert torch.equal(k0.joints, k1.joints.detach()) and torch.equal(k0.axes, k1.axes.detach())
+    assert torch.equal(j0, k0.joints) and torch.equal(body.joints(qg).detach(), j0)
+    k1.joints.sum().backward()  # the gradient path still indexes
+    assert qg.grad is not None and bool(torch.isfinite(qg.grad).all()) and bool((qg.grad != 0).any())
+
+
 def test_height_scaling():
     a, b = load_body("full"), load_body("full", height=1.75 * 1.1)
     ja = a.joints(a.zero_pose()) - a.zero_pose()[:, :3]
