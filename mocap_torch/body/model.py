@@ -536,8 +536,7 @@ class BodyModel:
         else:
             off_t, pts, radii, markers = self.geometry(shape)
         R, t = self.link_frames(q, off_t)
-        Rm, tm = _take(R, self.marker_link), _take(t, self.marker_link)
-        joints = (Rm @ markers[..., None])[..., 0] + tm
+        joints = self._markers(R, t, markers)
         Rp, tp = _take(R, self.part_link), _take(t, self.part_link)
         axes = torch.einsum("plij,lkj->plki", Rp, pts) + tp[:, :, None]
         return Kinematics(joints=joints, axes=axes, radii=radii, rotations=R, translations=t)
@@ -546,8 +545,11 @@ class BodyModel:
 
     def joints(self, q: torch.Tensor) -> torch.Tensor:
         """Joint positions ``(P, J, 3)``: :meth:`forward`'s, without the parts' axes."""
-        R, t = self.link_frames(q, self.off_t)
-        return (_take(R, self.marker_link) @ self.marker_pts[..., None])[..., 0] + _take(t, self.marker_link)
+        return self._markers(*self.link_frames(q, self.off_t), self.marker_pts)
+
+    def _markers(self, R: torch.Tensor, t: torch.Tensor, markers: torch.Tensor) -> torch.Tensor:
+        """The joints ``(P, J, 3)``: each marker point ``markers (J, 3)`` in its link's world frame (``R``, ``t``: :meth:`link_frames`)."""
+        return (_take(R, self.marker_link) @ markers[..., None])[..., 0] + _take(t, self.marker_link)
 
 
 def load_body(name: str = "paper8", height: float | None = None, dtype=torch.float32, device=None, shape: Mapping[str, float] | None = None) -> BodyModel:

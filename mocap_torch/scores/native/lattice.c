@@ -201,7 +201,7 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
             if (pixel) {
                 for (int ia = 0; ia < n_along; ++ia) {
                     float along = ((float)ia + 0.5f) / (float)n_along;
-                    n_sel = n_near ? select_near(near, near_pix, n_near, ia, sel) : 0;
+                    n_sel = select_near(near, near_pix, n_near, ia, sel);
                     for (int ic = 0; ic < n_across; ++ic) {
                         float across = -1.0f + (2.0f * (float)ic + 1.0f) / (float)n_across;
                         station(p, along, across, (float)n_along, across_cell, x, y, a, frac);
@@ -222,7 +222,7 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
             if (chamfer) {
                 for (int it = 0; it < n_outline; ++it) {
                     float along = ((float)it + 0.5f) / (float)n_outline;
-                    n_sel = n_near ? select_near(near, near_out, n_near, it, sel) : 0;
+                    n_sel = select_near(near, near_out, n_near, it, sel);
                     for (int side = 0; side < 2; ++side) {
                         station(p, along, side == 0 ? 1.0f : -1.0f, (float)n_outline, 2.0f, x, y, a, frac);
                         for (int b = 0; b < B; ++b) wt[b] = p->w[b];
