@@ -240,12 +240,9 @@ class Likelihood(nn.Module):
         compile: run the sample path through ``torch.compile``: one graph for
             every partial body and particle count (the particle dimension is
             dynamic); the first call compiles (tens of seconds, seconds once
-            inductor's on-disk cache is warm). On the CPU the kinematics and
-            projection stay eager (their tracing cost more than they gained)
-            and the lattice scores compile where the C kernel does not compute
-            them. Where compiling fails (no C++ compiler, an unsupported
-            backend) it warns once and runs eager. Bilinear lookups (for
-            gradients) always run eager.
+            inductor's on-disk cache is warm). Where compiling fails (no C++
+            compiler, an unsupported backend) it warns once and runs eager.
+            Bilinear lookups (for gradients) always run eager.
         profile: accumulate seconds per stage (kinematics, projection, scores)
             in ``timings`` (synchronising CUDA first). Compiled, the lattice
             and its lookups are one fused kernel: its time is the ``scores``
@@ -279,13 +276,7 @@ class Likelihood(nn.Module):
         self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl, "keypoints": self._keypoints_impl}
         if compile and body.device.type == "cpu":
             remember_vec_isa()  # inductor's check of the CPU, done once per machine instead of once per process
-        # On the CPU the kinematics and projection run eager (issue #16). Compiled, a call of 50-1,000 poses
-        # took 0.4-0.6 of the eager time, 1-3 ms less, but tracing their graph (dynamic in the particle count)
-        # took 2-3 s of each process's first frame: F1's first frame 5.2-6.7 s compiled, 3.1-3.7 eager, and
-        # its 150-frame run's likelihood stage 0.5 s longer eager. A run wins the tracing back after about a
-        # thousand frames; at 4,000 poses (in blocks of ``chunk``) the two took the same time.
-        eager = ("kinematics", "projection") if body.device.type == "cpu" else ()
-        self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items() if k not in eager} if compile else {}
+        self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
 
     @property
     def compiled(self) -> bool:
