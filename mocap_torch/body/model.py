@@ -545,7 +545,7 @@ class BodyModel:
 
     def joints(self, q: torch.Tensor) -> torch.Tensor:
         """Joint positions ``(P, J, 3)``: :meth:`forward`'s, without the parts' axes."""
-        return self._markers(*self.link_frames(q, self.off_t), self.marker_pts)
+        return self._markers(*self.link_frames(q), self.marker_pts)
 
     def _markers(self, R: torch.Tensor, t: torch.Tensor, markers: torch.Tensor) -> torch.Tensor:
         """The joints ``(P, J, 3)``: each marker point ``markers (J, 3)`` in its link's world frame (``R``, ``t``: :meth:`link_frames`)."""
