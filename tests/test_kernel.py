@@ -181,6 +181,42 @@ def test_likelihood_native_equals_tensor_path(frame):
     assert q.grad is not None and torch.isfinite(q.grad).all()
 
 
+@needs_native
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_native_poses_are_the_tensor_paths_capsules(name):
+    """The C library's forward kinematics and projection against ``body(q).axes`` through ``project_parts``:
+    37 particles (two tiles of 16 and a partial one), another shape, distorted cameras, a camera the body is behind."""
+    from mocap_torch.cameras import Cameras
+    from mocap_torch.render.raster import project_parts
+    from mocap_torch.scores.kernel import Capsules
+
+    g = torch.Generator().manual_seed(11)
+    model = load_body(name, height=1.7)
+    model.set_shape({model.shape_names[0]: 1.1, "girth": 0.9})
+    cams = room_cameras(160, 120)
+    dist = torch.tensor([[0.12, -0.05, 0.002, -0.001, 0.01]]).repeat(4, 1)
+    cams = Cameras(K=cams.K, dist=dist, R=cams.R, t=cams.t, size=cams.size, names=cams.names)
+    qs = model.clamp(model.zero_pose(37) + 0.4 * torch.randn(37, model.D, generator=g))
+    qs[:, :2] = torch.tensor([3.4, 2.9]) + 0.3 * torch.randn(37, 2, generator=g)
+    qs[-3:, :2] = torch.tensor([-0.3, -0.3])  # standing behind the first camera: parts behind it
+    proj = project_parts(model(qs).axes, model.radii, cams)
+    want, want_valid = Capsules.from_projection(proj), proj.valid.permute(1, 2, 0)
+    got, valid = native.pose_capsules_native(model, qs, cams)
+    assert not want_valid.all() and want_valid.any()
+    assert torch.equal(valid, want_valid)
+    for field, a, b in zip(Capsules._fields, got, want):
+        tol = 2e-4 if field in ("ax", "ay", "bx", "by") else 1e-5  # pixels (hundreds; near a camera millions), radii, metres
+        torch.testing.assert_close(a[want_valid], b[want_valid], rtol=1e-5, atol=tol, msg=lambda m, f=field: f"{f}: {m}")
+    # the likelihood takes them where no gradient flows
+    lik = Likelihood(model, native=True)
+    with torch.no_grad():
+        caps, v = lik._project(qs, cams)
+    assert torch.equal(torch.stack(list(caps)), torch.stack(list(got))) and torch.equal(v, valid)
+    q = qs.clone().requires_grad_(True)
+    caps, _ = lik._project(q, cams)
+    assert caps.ax.requires_grad
+
+
 def test_native_off_falls_back_to_the_tensor_path(frame, monkeypatch):
     """MOCAP_TORCH_NATIVE=0 turns the kernel off; unavailable (no compiler), a likelihood asked for it scores by tensors."""
     import os

@@ -10,6 +10,11 @@ K (2D keypoints, not the paper's) goes through it too: the poses' joints
 projected against the frame's detected keypoints (``FrameMaps.keypoints``),
 batched over particles x cameras x joints.
 
+With ``native`` (the tracker's default on the CPU) the C library computes the
+poses' capsules (forward kinematics and projection) and the lattice's sums
+where no gradient is asked for; the tensor stages are its reference, and run
+wherever it cannot (gradients, CUDA, float64).
+
 Settings that decide the result live in the frozen :class:`LikelihoodSettings`;
 ``compile``, ``native`` and ``profile`` (how fast, and whether it is timed) are apart.
 """
@@ -250,8 +255,9 @@ class Likelihood(nn.Module):
         native: on CPU, compute the lattice sums of ``"nearest"`` lookups
             without gradients (the particle weights, the fit, the search) by
             the C kernel of :mod:`mocap_torch.scores.native` (the same sums to
-            float32 rounding, several times faster for the union of parts);
-            where it cannot be built the tensor path runs.
+            float32 rounding, several times faster for the union of parts), and
+            the poses' capsules before them (forward kinematics and projection,
+            nothing to compile); where it cannot be built the tensor path runs.
     """
 
     def __init__(
@@ -326,7 +332,15 @@ class Likelihood(nn.Module):
         return Capsules.from_projection(proj), proj.valid.permute(1, 2, 0).contiguous()
 
     def _project(self, q, cameras):
-        """Poses -> capsules and validity (:meth:`_projection_impl`), staged."""
+        """Poses -> capsules and validity (:meth:`_projection_impl`), staged; with ``native``, where no gradient is asked
+        for, both stages in one call of the C library (timed as ``kinematics``): nothing to compile, and on the CPU
+        faster than the compiled stages at every particle count."""
+        if self.native and native.supports_poses(self.body, q):
+            t = time.perf_counter() if self.profile else 0.0
+            out = native.pose_capsules_native(self.body, q, cameras)
+            if self.profile:
+                self._tick("kinematics", t)
+            return out
         return self._run("projection", self._run("kinematics", q), self.body.radii, cameras)
 
     def _scores_impl(self, caps, valid, part_weight, silhouette, silhouette_area, distance, max_distance, occluders, lookup=None):

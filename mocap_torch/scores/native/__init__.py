@@ -1,4 +1,5 @@
-"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; and three image helpers.
+"""The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; the poses' capsules
+(forward kinematics and projection) in the same library; and three image helpers.
 
 The tensor path tests every lattice point of every part against every other
 part for the union of parts (``likelihood.union``): ``L^2`` work per particle
@@ -7,6 +8,14 @@ particles in this CPU's vectors, in OpenMP threads (``torch.get_num_threads()``)
 and tests a pair of parts only where their bounding boxes meet for some
 particle of the tile. Its arithmetic follows the tensor path operation by
 operation, so the sums agree to float32 rounding (``tests/test_kernel.py``).
+
+:func:`pose_capsules_native` computes what the lattice kernel takes from the poses: the forward
+kinematics of :class:`~mocap_torch.body.BodyModel` and the projection of each part's axis end points
+into every camera (:func:`~mocap_torch.render.raster.project_parts`), in one pass over tiles of 16
+particles. Compiled, those two stages were three torch graphs to trace on a run's first frame, and
+cost 28.6 ms of a 4,000-particle call on two threads (eager: 75); this takes 4.7 (the full body,
+four cameras). Its operations come in another order than the tensor path's, so the capsules agree
+with it to float32 rounding, not to the bit (``tests/test_kernel.py``).
 
 The same library holds three image helpers of the CPU path, each checked
 against its torch or numpy reference (``tests/test_kernel.py``):
@@ -36,13 +45,14 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import weakref
 from pathlib import Path
 
 import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +64,7 @@ SOURCE = Path(__file__).with_name("lattice.c")
 # branches: a third of the speed); the values are the same, each operation rounds as before
 FLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math")
 MAX_PARTS = 64  # lattice.c's MAX_PARTS
+MAX_FRAMES = 64  # lattice.c's MAX_FRAMES
 
 _lib = None
 _tried = False
@@ -134,6 +145,9 @@ def _load():
     m = lib.mocap_block_mean_u8
     m.restype = ctypes.c_int
     m.argtypes = [p, p, i, i, i, i]
+    k = lib.mocap_pose_capsules
+    k.restype = ctypes.c_int
+    k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p]
     _lib = lib
     return _lib
 
@@ -250,3 +264,70 @@ def block_mean_u8_native(arr, k: int):
     if rc != 0:
         raise RuntimeError(f"native block mean failed ({rc})")
     return out
+
+
+_KINDS = {"fixed": 0, "revolute": 1, "continuous": 1, "prismatic": 2}
+_bodies: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def supports_poses(body, q: torch.Tensor) -> bool:
+    """:func:`pose_capsules_native` can place these poses: CPU float32, no gradient asked for, at most 64 frames and parts."""
+    return (
+        q.device.type == "cpu" and q.dtype == torch.float32 and body.dtype == torch.float32 and body.device.type == "cpu"
+        and not (torch.is_grad_enabled() and q.requires_grad) and len(body._parent) <= MAX_FRAMES and body.L <= MAX_PARTS
+        and available()
+    )  # fmt: skip
+
+
+def _tree(body):
+    """The body's constant kinematic tables, as the C library takes them (cached per model; its shape's lengths are read
+    at every call, since :meth:`~mocap_torch.body.BodyModel.set_shape` changes them in place)."""
+    tree = _bodies.get(body)
+    if tree is None:
+        i32 = lambda x: torch.tensor(x, dtype=torch.int32)  # noqa: E731
+        ax = body._axes  # (F, 3) float64, each frame's joint axis
+        x, y, z = ax.unbind(-1)
+        zero = torch.zeros_like(x)
+        K = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(-1, 3, 3)
+        R0 = body._off_R  # (F, 3, 3) float64
+        A = torch.stack([R0, R0 @ K, R0 @ K @ K], 1).to(torch.float32).reshape(-1, 27).contiguous()
+        pdir = (R0 @ ax[..., None])[..., 0].to(torch.float32).contiguous()
+        tree = (i32(body._parent), i32([_KINDS[k] for k in body._kind]), i32(body._dof), A, pdir, body.part_link.to(torch.int32).contiguous())
+        _bodies[body] = tree
+    return tree
+
+
+def _camera_table(cameras) -> torch.Tensor:
+    """``(V, 23)`` float32: R, t, fx, skew, cx, fy, cy, the five distortion coefficients, (fx + fy) / 2 (lattice.c's ``cam``)."""
+    K = cameras.K.to(torch.float32)
+    f = 0.5 * (K[:, 0, 0] + K[:, 1, 1])  # as project_parts computes it
+    intr = torch.stack([K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]], -1)
+    return torch.cat([cameras.R.to(torch.float32).reshape(-1, 9), cameras.t.to(torch.float32), intr, cameras.dist.to(torch.float32), f[:, None]], -1).contiguous()
+
+
+def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1) -> tuple[Capsules, torch.Tensor]:
+    """Poses ``(P, D)`` -> their parts' :class:`~mocap_torch.scores.kernel.Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``,
+    by the C library: ``body(q).axes`` through :func:`~mocap_torch.render.raster.project_parts` and ``Capsules.from_projection``
+    in one pass, equal to them to float32 rounding (``tests/test_kernel.py``)."""
+    lib = _required()
+    parent, kind, dof, A, pdir, part_link = _tree(body)
+    P, V, L = q.shape[0], len(cameras), body.L
+    stride = -(-max(P, 1) // 16) * 16  # whole tiles of lattice.c's B = 16 particles: the lanes past P read zeros
+    qt = torch.zeros(q.shape[1], stride, dtype=torch.float32)
+    qt[:, :P] = q.detach().t()
+    cos, sin = torch.cos(qt), torch.sin(qt)
+    off_t = body.off_t.to(torch.float32).contiguous()
+    pts = body.part_pts.to(torch.float32).contiguous()
+    radii = body.radii.to(torch.float32).contiguous()
+    cam = _camera_table(cameras)
+    caps = torch.empty(8, V, L, P, dtype=torch.float32)
+    valid = torch.empty(V, L, P, dtype=torch.bool)
+    if P:
+        rc = lib.mocap_pose_capsules(
+            qt.data_ptr(), cos.data_ptr(), sin.data_ptr(), P, stride, len(body._parent), parent.data_ptr(), kind.data_ptr(), dof.data_ptr(),
+            A.data_ptr(), off_t.data_ptr(), pdir.data_ptr(), L, part_link.data_ptr(), pts.data_ptr(), radii.data_ptr(), V, cam.data_ptr(),
+            float(min_depth), int(torch.get_num_threads()), caps.data_ptr(), valid.data_ptr(),
+        )  # fmt: skip
+        if rc != 0:
+            raise RuntimeError(f"native pose kernel failed ({rc})")
+    return Capsules(*caps.unbind(0)), valid

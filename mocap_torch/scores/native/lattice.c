@@ -383,3 +383,127 @@ int mocap_block_mean_u8(const uint8_t *in, float *out, int H, int W, int C, int 
     free(row);
     return 0;
 }
+
+/* ---- the poses' capsules: forward kinematics and projection (Likelihood's "kinematics" and "projection" stages)
+
+   Per tile of B particles (the lanes, innermost): every link frame composed with its parent's (frames in
+   depth-first order, parents first), then each part's two axis end points put into the world and projected
+   into every camera with OpenCV's radial-tangential distortion, as mocap_torch.cameras.Cameras.project and
+   mocap_torch.render.raster.project_parts do. A revolute frame's local rotation is A0 + sin(q) A1 +
+   (1 - cos(q)) A2, with A0 its offset rotation and A1, A2 that times the axis' cross-product matrix and its
+   square (Rodrigues' formula, multiplied out once in double by the caller); the cosines and sines of the
+   poses come from the caller, (D, stride) like the poses, stride >= P a multiple of B (the lanes past the
+   last particle are computed, not written). The order of the operations is not the tensor path's:
+   the results agree with it to float32 rounding, not to the bit.
+
+   kind: 0 fixed, 1 revolute, 2 prismatic (moving along pdir, its axis in the parent frame); dof: the pose
+   index of each frame's joint (-1: fixed). cam (V, 23): R (9, world -> camera), t (3), fx, skew, cx, fy, cy,
+   k1, k2, p1, p2, k3, (fx + fy) / 2. Writes caps (8, V, L, P): ax, ay, bx, by, r0, r1, z0, z1, and valid
+   (V, L, P): both ends deeper than min_depth. Returns 0, or -1 if there are too many frames. */
+#define MAX_FRAMES 64
+#define CAM_FIELDS 23
+
+int mocap_pose_capsules(const float *q, const float *cosq, const float *sinq, int P, int stride, int F, const int *parent,
+                        const int *kind, const int *dof, const float *A, const float *off_t, const float *pdir,
+                        int L, const int *part_link, const float *pts, const float *radii, int V, const float *cam,
+                        float min_depth, int threads, float *caps, uint8_t *valid) {
+    if (F > MAX_FRAMES) return -1;
+    const int tiles = (P + B - 1) / B;
+    const int64_t VLP = (int64_t)V * L * P;
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int tile = 0; tile < tiles; ++tile) {
+        const int p0 = tile * B, nb = P - p0 < B ? P - p0 : B;
+        float R[MAX_FRAMES][9][B], t[MAX_FRAMES][3][B];
+        for (int f = 0; f < F; ++f) {
+            float Rl[9][B], tl[3][B];
+            const float *a0 = A + f * 27, *a1 = a0 + 9, *a2 = a0 + 18;
+            const int d = dof[f];
+            if (kind[f] == 1) {
+                const float *c = cosq + (int64_t)d * stride + p0, *s = sinq + (int64_t)d * stride + p0;
+                for (int k = 0; k < 9; ++k)
+#pragma omp simd
+                    for (int i = 0; i < B; ++i) Rl[k][i] = a0[k] + s[i] * a1[k] + (1.0f - c[i]) * a2[k];
+            } else {
+                for (int k = 0; k < 9; ++k)
+#pragma omp simd
+                    for (int i = 0; i < B; ++i) Rl[k][i] = a0[k];
+            }
+            for (int k = 0; k < 3; ++k) {
+                const float o = off_t[f * 3 + k];
+                if (kind[f] == 2) {
+                    const float *x = q + (int64_t)d * stride + p0, dir = pdir[f * 3 + k];
+#pragma omp simd
+                    for (int i = 0; i < B; ++i) tl[k][i] = o + dir * x[i];
+                } else {
+#pragma omp simd
+                    for (int i = 0; i < B; ++i) tl[k][i] = o;
+                }
+            }
+            const int pa = parent[f];
+            if (pa < 0) {
+                for (int k = 0; k < 9; ++k)
+                    for (int i = 0; i < B; ++i) R[f][k][i] = Rl[k][i];
+                for (int k = 0; k < 3; ++k)
+                    for (int i = 0; i < B; ++i) t[f][k][i] = tl[k][i];
+                continue;
+            }
+            for (int r = 0; r < 3; ++r) {
+                for (int c = 0; c < 3; ++c)
+#pragma omp simd
+                    for (int i = 0; i < B; ++i)
+                        R[f][r * 3 + c][i] = R[pa][r * 3][i] * Rl[c][i] + R[pa][r * 3 + 1][i] * Rl[3 + c][i] + R[pa][r * 3 + 2][i] * Rl[6 + c][i];
+#pragma omp simd
+                for (int i = 0; i < B; ++i)
+                    t[f][r][i] = t[pa][r][i] + (R[pa][r * 3][i] * tl[0][i] + R[pa][r * 3 + 1][i] * tl[1][i] + R[pa][r * 3 + 2][i] * tl[2][i]);
+            }
+        }
+        for (int l = 0; l < L; ++l) {
+            const int f = part_link[l];
+            float X[2][3][B];
+            for (int e = 0; e < 2; ++e) {
+                const float *pt = pts + (l * 2 + e) * 3;
+                for (int r = 0; r < 3; ++r)
+#pragma omp simd
+                    for (int i = 0; i < B; ++i)
+                        X[e][r][i] = (R[f][r * 3][i] * pt[0] + R[f][r * 3 + 1][i] * pt[1] + R[f][r * 3 + 2][i] * pt[2]) + t[f][r][i];
+            }
+            for (int v = 0; v < V; ++v) {
+                const float *cv = cam + v * CAM_FIELDS;
+                const float fx = cv[12], sk = cv[13], cx = cv[14], fy = cv[15], cy = cv[16];
+                const float k1 = cv[17], k2 = cv[18], p1 = cv[19], p2 = cv[20], k3 = cv[21], fm = cv[22];
+                float u[2][B], w[2][B], rad[2][B], z[2][B];
+                for (int e = 0; e < 2; ++e) {
+                    const float re = radii[l * 2 + e] * fm;
+#pragma omp simd
+                    for (int i = 0; i < B; ++i) {
+                        const float xc = cv[0] * X[e][0][i] + cv[1] * X[e][1][i] + cv[2] * X[e][2][i] + cv[9];
+                        const float yc = cv[3] * X[e][0][i] + cv[4] * X[e][1][i] + cv[5] * X[e][2][i] + cv[10];
+                        const float zc = cv[6] * X[e][0][i] + cv[7] * X[e][1][i] + cv[8] * X[e][2][i] + cv[11];
+                        const float zz = zc > min_depth ? zc : min_depth;
+                        const float x = xc / zz, y = yc / zz, r2 = x * x + y * y;
+                        const float radial = 1.0f + r2 * (k1 + r2 * (k2 + r2 * k3));
+                        const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
+                        const float yd = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
+                        u[e][i] = fx * xd + sk * yd + cx;
+                        w[e][i] = fy * yd + cy;
+                        rad[e][i] = re / zz;
+                        z[e][i] = zc;
+                    }
+                }
+                const int64_t o = ((int64_t)v * L + l) * P + p0;
+                for (int i = 0; i < nb; ++i) {
+                    caps[o + i] = u[0][i];
+                    caps[VLP + o + i] = w[0][i];
+                    caps[2 * VLP + o + i] = u[1][i];
+                    caps[3 * VLP + o + i] = w[1][i];
+                    caps[4 * VLP + o + i] = rad[0][i];
+                    caps[5 * VLP + o + i] = rad[1][i];
+                    caps[6 * VLP + o + i] = z[0][i];
+                    caps[7 * VLP + o + i] = z[1][i];
+                    valid[o + i] = (uint8_t)(z[0][i] > min_depth && z[1][i] > min_depth);
+                }
+            }
+        }
+    }
+    return 0;
+}
