@@ -199,7 +199,12 @@ def lattice_overlap_native(
     """:func:`~mocap_torch.scores.kernel.lattice_overlap` with ``lookup="nearest"``, by the C kernel: the sums ``(V, P)``."""
     lib = _required()
     V, L, P = valid.shape
-    caps = torch.stack([c.to(torch.float32) for c in capsules]).contiguous()  # (8, V, L, P)
+    base = capsules.ax._base  # pose_capsules_native's (8, V, L, P), whose views they are: no copy
+    if base is None or base.dtype != torch.float32 or base.shape != (8, V, L, P) or not base.is_contiguous() or any(
+        c._base is not base or c.data_ptr() != base.data_ptr() + 4 * i * c.numel() for i, c in enumerate(capsules)
+    ):
+        base = torch.stack([c.to(torch.float32) for c in capsules]).contiguous()
+    caps = base
     present = (valid.to(torch.float32) * part_weight.to(torch.float32).view(1, L, 1)).contiguous()
     sil, sil_p = _plane(silhouette if pixel else None)
     dist, dist_p = _plane(distance if chamfer else None)
@@ -298,11 +303,20 @@ def _tree(body):
 
 
 def _camera_table(cameras) -> torch.Tensor:
-    """``(V, 23)`` float32: R, t, fx, skew, cx, fy, cy, the five distortion coefficients, (fx + fy) / 2 (lattice.c's ``cam``)."""
+    """``(V, 23)`` float32: R, t, fx, skew, cx, fy, cy, the five distortion coefficients, (fx + fy) / 2 (lattice.c's ``cam``).
+
+    Kept on the (frozen) :class:`~mocap_torch.cameras.Cameras` it was made of, until one of its tensors is
+    replaced or changed in place: built anew it took 150 us of a 300 us call of 50 particles."""
+    key = tuple((x.data_ptr(), x._version) for x in (cameras.K, cameras.dist, cameras.R, cameras.t))
+    cached = cameras.__dict__.get("_native_table")
+    if cached is not None and cached[0] == key:
+        return cached[1]
     K = cameras.K.to(torch.float32)
     f = 0.5 * (K[:, 0, 0] + K[:, 1, 1])  # as project_parts computes it
     intr = torch.stack([K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]], -1)
-    return torch.cat([cameras.R.to(torch.float32).reshape(-1, 9), cameras.t.to(torch.float32), intr, cameras.dist.to(torch.float32), f[:, None]], -1).contiguous()
+    table = torch.cat([cameras.R.to(torch.float32).reshape(-1, 9), cameras.t.to(torch.float32), intr, cameras.dist.to(torch.float32), f[:, None]], -1).contiguous()
+    object.__setattr__(cameras, "_native_table", (key, table))
+    return table
 
 
 def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1) -> tuple[Capsules, torch.Tensor]:
@@ -313,8 +327,7 @@ def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1)
     parent, kind, dof, A, pdir, part_link = _tree(body)
     P, V, L = q.shape[0], len(cameras), body.L
     stride = -(-max(P, 1) // 16) * 16  # whole tiles of lattice.c's B = 16 particles: the lanes past P read zeros
-    qt = torch.zeros(q.shape[1], stride, dtype=torch.float32)
-    qt[:, :P] = q.detach().t()
+    qt = torch.nn.functional.pad(q.detach().t(), (0, stride - P))  # (D, stride), contiguous
     cos, sin = torch.cos(qt), torch.sin(qt)
     off_t = body.off_t.to(torch.float32).contiguous()
     pts = body.part_pts.to(torch.float32).contiguous()
