@@ -345,7 +345,7 @@ class Tracker:
         t2 = time.perf_counter()
         if self._owners is None:
             self._owners = joint_factors(self.body)
-        spread = factor_spread(self.body, stages, self._owners)  # the particles' spread per joint, cm (of the filter kept)
+        spread = factor_spread(self.body, stages, self._owners, self.likelihood.native)  # the particles' spread per joint, cm (of the filter kept)
         timings = {"observations": t1 - t0, **res.timings, "spread": time.perf_counter() - t2}
         # the next frame's detections must agree with this estimate, unless too few cameras saw it
         self._last_joints = None if flag == "unseen" else joints.detach()

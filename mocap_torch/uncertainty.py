@@ -32,6 +32,7 @@ from __future__ import annotations
 import torch
 
 from .filter import Weights
+from .scores.native import pose_joints_native as native_joints, supports_poses
 
 __all__ = ["joint_spread", "joint_factors", "factor_spread"]
 
@@ -72,7 +73,7 @@ def joint_factors(body, tol: float = 1e-5) -> torch.Tensor:
 
 
 @torch.no_grad()
-def factor_spread(body, stages, owners: torch.Tensor) -> torch.Tensor:
+def factor_spread(body, stages, owners: torch.Tensor, native: bool = False) -> torch.Tensor:
     """``(J,)`` each joint's weighted standard deviation (cm) over the particles at the weighting of its own factor.
 
     ``stages``: the filter's ``(factor, particles (P, D), log weights (P,))`` of one frame
@@ -80,7 +81,9 @@ def factor_spread(body, stages, owners: torch.Tensor) -> torch.Tensor:
     degree of freedom at a time) counts at its last. ``owners``: :func:`joint_factors`.
     Each joint is measured where its deepest factor was just diffused and weighted, before
     the later factors' resampling narrows the set down to a few ancestors; all the sets go
-    through one forward kinematics pass.
+    through one forward kinematics pass: with ``native``, where it can, the C library's
+    (:func:`~mocap_torch.scores.native.pose_joints_native`: 920 poses of the full body in
+    0.5 ms against 13 eager, one thread).
     """
     last = {}
     for i, q, lw in stages:
@@ -91,7 +94,8 @@ def factor_spread(body, stages, owners: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"the stages hold factors {sorted(last)}, the joints need {need}")
     qs = [last[i][0] for i in need]
     sizes = torch.tensor([q.shape[0] for q in qs])
-    x = body.joints(torch.cat(qs))  # (N, J, 3): every set in one pass
+    q = torch.cat(qs)
+    x = native_joints(body, q) if native and supports_poses(body, q) else body.joints(q)  # (N, J, 3): every set in one pass
     dev, dt = x.device, x.dtype
     lw = torch.cat([last[i][1] for i in need]).to(dev)
     lw = torch.where(torch.isnan(lw), torch.full_like(lw, -torch.inf), lw)

@@ -184,7 +184,7 @@ def test_likelihood_native_equals_tensor_path(frame):
 @needs_native
 @pytest.mark.parametrize("name", ["paper8", "full"])
 def test_native_poses_are_the_tensor_paths_capsules(name):
-    """The C library's forward kinematics and projection against ``body(q).axes`` through ``project_parts``:
+    """The C library's forward kinematics and projection against ``body(q).axes`` through ``project_parts``, and its joints:
     37 particles (two tiles of 16 and a partial one), another shape, distorted cameras, a camera the body is behind."""
     from mocap_torch.cameras import Cameras
     from mocap_torch.render.raster import project_parts
@@ -207,6 +207,7 @@ def test_native_poses_are_the_tensor_paths_capsules(name):
     for field, a, b in zip(Capsules._fields, got, want):
         tol = 2e-4 if field in ("ax", "ay", "bx", "by") else 1e-5  # pixels (hundreds; near a camera millions), radii, metres
         torch.testing.assert_close(a[want_valid], b[want_valid], rtol=1e-5, atol=tol, msg=lambda m, f=field: f"{f}: {m}")
+    torch.testing.assert_close(native.pose_joints_native(model, qs), model.joints(qs), rtol=1e-6, atol=1e-6)
     # the likelihood takes them where no gradient flows
     lik = Likelihood(model, native=True)
     with torch.no_grad():

@@ -10,6 +10,7 @@ from scipy import signal
 
 from _synthetic import maps_for, room_cameras, walk
 from mocap_torch.body import load_body
+from mocap_torch.scores import native
 from mocap_torch.smooth import SmoothSettings, butterworth, contiguous_runs, padding, smooth_trajectory
 from mocap_torch.uncertainty import factor_spread, joint_factors, joint_spread
 
@@ -125,6 +126,8 @@ def test_joint_spread_is_the_weighted_standard_deviation():
     fs = factor_spread(body, stages, owners)
     ref = torch.stack([joint_spread(body, stages[int(owners[k])][1], stages[int(owners[k])][2])[k] for k in range(body.J)])
     assert torch.allclose(fs, ref, atol=1e-4)
+    if native.available():  # the C library's joints, as the tracker takes them
+        torch.testing.assert_close(factor_spread(body, stages, owners, native=True), fs, rtol=1e-5, atol=1e-5)
 
 
 def test_hidden_frame_has_a_larger_spread_than_a_clear_one():

@@ -52,7 +52,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +147,7 @@ def _load():
     m.argtypes = [p, p, i, i, i, i]
     k = lib.mocap_pose_capsules
     k.restype = ctypes.c_int
-    k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p]
+    k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p, i, p, p, p]
     _lib = lib
     return _lib
 
@@ -297,7 +297,10 @@ def _tree(body):
         R0 = body._off_R  # (F, 3, 3) float64
         A = torch.stack([R0, R0 @ K, R0 @ K @ K], 1).to(torch.float32).reshape(-1, 27).contiguous()
         pdir = (R0 @ ax[..., None])[..., 0].to(torch.float32).contiguous()
-        tree = (i32(body._parent), i32([_KINDS[k] for k in body._kind]), i32(body._dof), A, pdir, body.part_link.to(torch.int32).contiguous())
+        tree = (
+            i32(body._parent), i32([_KINDS[k] for k in body._kind]), i32(body._dof), A, pdir,
+            body.part_link.to(torch.int32).contiguous(), body.marker_link.to(torch.int32).contiguous(),
+        )  # fmt: skip
         _bodies[body] = tree
     return tree
 
@@ -319,28 +322,43 @@ def _camera_table(cameras) -> torch.Tensor:
     return table
 
 
-def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1) -> tuple[Capsules, torch.Tensor]:
-    """Poses ``(P, D)`` -> their parts' :class:`~mocap_torch.scores.kernel.Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``,
-    by the C library: ``body(q).axes`` through :func:`~mocap_torch.render.raster.project_parts` and ``Capsules.from_projection``
-    in one pass, equal to them to float32 rounding (``tests/test_kernel.py``)."""
+def _poses(body, q: torch.Tensor, cameras, min_depth: float, capsules: bool, joints: bool):
+    """One call of lattice.c's ``mocap_pose_capsules``: the capsules and validity, and the joints, of those asked for (else None)."""
     lib = _required()
-    parent, kind, dof, A, pdir, part_link = _tree(body)
-    P, V, L = q.shape[0], len(cameras), body.L
+    parent, kind, dof, A, pdir, part_link, marker_link = _tree(body)
+    P, L, J = q.shape[0], body.L, body.J
+    V = len(cameras) if capsules else 0
     stride = -(-max(P, 1) // 16) * 16  # whole tiles of lattice.c's B = 16 particles: the lanes past P read zeros
     qt = torch.nn.functional.pad(q.detach().t(), (0, stride - P))  # (D, stride), contiguous
     cos, sin = torch.cos(qt), torch.sin(qt)
     off_t = body.off_t.to(torch.float32).contiguous()
     pts = body.part_pts.to(torch.float32).contiguous()
     radii = body.radii.to(torch.float32).contiguous()
-    cam = _camera_table(cameras)
-    caps = torch.empty(8, V, L, P, dtype=torch.float32)
-    valid = torch.empty(V, L, P, dtype=torch.bool)
+    markers = body.marker_pts.to(torch.float32).contiguous()
+    cam = _camera_table(cameras) if capsules else None
+    caps = torch.empty(8, V, L, P, dtype=torch.float32) if capsules else None
+    valid = torch.empty(V, L, P, dtype=torch.bool) if capsules else None
+    out = torch.empty(P, J, 3, dtype=torch.float32) if joints else None
+    ptr = lambda x: None if x is None else x.data_ptr()  # noqa: E731
     if P:
         rc = lib.mocap_pose_capsules(
             qt.data_ptr(), cos.data_ptr(), sin.data_ptr(), P, stride, len(body._parent), parent.data_ptr(), kind.data_ptr(), dof.data_ptr(),
-            A.data_ptr(), off_t.data_ptr(), pdir.data_ptr(), L, part_link.data_ptr(), pts.data_ptr(), radii.data_ptr(), V, cam.data_ptr(),
-            float(min_depth), int(torch.get_num_threads()), caps.data_ptr(), valid.data_ptr(),
+            A.data_ptr(), off_t.data_ptr(), pdir.data_ptr(), L, part_link.data_ptr(), pts.data_ptr(), radii.data_ptr(), V, ptr(cam),
+            float(min_depth), J, marker_link.data_ptr(), markers.data_ptr(), int(torch.get_num_threads()), ptr(caps), ptr(valid), ptr(out),
         )  # fmt: skip
         if rc != 0:
             raise RuntimeError(f"native pose kernel failed ({rc})")
-    return Capsules(*caps.unbind(0)), valid
+    return (Capsules(*caps.unbind(0)) if capsules else None), valid, out
+
+
+def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1) -> tuple[Capsules, torch.Tensor]:
+    """Poses ``(P, D)`` -> their parts' :class:`~mocap_torch.scores.kernel.Capsules` (each ``(V, L, P)``) and validity ``(V, L, P)``,
+    by the C library: ``body(q).axes`` through :func:`~mocap_torch.render.raster.project_parts` and ``Capsules.from_projection``
+    in one pass, equal to them to float32 rounding (``tests/test_kernel.py``)."""
+    caps, valid, _ = _poses(body, q, cameras, min_depth, True, False)
+    return caps, valid
+
+
+def pose_joints_native(body, q: torch.Tensor) -> torch.Tensor:
+    """Poses ``(P, D)`` -> :meth:`~mocap_torch.body.BodyModel.joints` ``(P, J, 3)`` by the C library (float32 rounding apart)."""
+    return _poses(body, q, None, 0.1, False, True)[2]

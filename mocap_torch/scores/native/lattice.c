@@ -399,14 +399,17 @@ int mocap_block_mean_u8(const uint8_t *in, float *out, int H, int W, int C, int 
    kind: 0 fixed, 1 revolute, 2 prismatic (moving along pdir, its axis in the parent frame); dof: the pose
    index of each frame's joint (-1: fixed). cam (V, 23): R (9, world -> camera), t (3), fx, skew, cx, fy, cy,
    k1, k2, p1, p2, k3, (fx + fy) / 2. Writes caps (8, V, L, P): ax, ay, bx, by, r0, r1, z0, z1, and valid
-   (V, L, P): both ends deeper than min_depth. Returns 0, or -1 if there are too many frames. */
+   (V, L, P): both ends deeper than min_depth; and where joints is not NULL, joints (P, J, 3): each marker point
+   (J, 3) in its link's world frame, as BodyModel.joints. caps NULL: the joints alone. Returns 0, or -1 if there
+   are too many frames. */
 #define MAX_FRAMES 64
 #define CAM_FIELDS 23
 
 int mocap_pose_capsules(const float *q, const float *cosq, const float *sinq, int P, int stride, int F, const int *parent,
                         const int *kind, const int *dof, const float *A, const float *off_t, const float *pdir,
                         int L, const int *part_link, const float *pts, const float *radii, int V, const float *cam,
-                        float min_depth, int threads, float *caps, uint8_t *valid) {
+                        float min_depth, int J, const int *marker_link, const float *markers, int threads,
+                        float *caps, uint8_t *valid, float *joints) {
     if (F > MAX_FRAMES) return -1;
     const int tiles = (P + B - 1) / B;
     const int64_t VLP = (int64_t)V * L * P;
@@ -457,7 +460,17 @@ int mocap_pose_capsules(const float *q, const float *cosq, const float *sinq, in
                     t[f][r][i] = t[pa][r][i] + (R[pa][r * 3][i] * tl[0][i] + R[pa][r * 3 + 1][i] * tl[1][i] + R[pa][r * 3 + 2][i] * tl[2][i]);
             }
         }
-        for (int l = 0; l < L; ++l) {
+        for (int j = 0; joints && j < J; ++j) {
+            const int f = marker_link[j];
+            const float *m = markers + j * 3;
+            for (int r = 0; r < 3; ++r) {
+                float x[B];
+#pragma omp simd
+                for (int i = 0; i < B; ++i) x[i] = (R[f][r * 3][i] * m[0] + R[f][r * 3 + 1][i] * m[1] + R[f][r * 3 + 2][i] * m[2]) + t[f][r][i];
+                for (int i = 0; i < nb; ++i) joints[((int64_t)(p0 + i) * J + j) * 3 + r] = x[i];
+            }
+        }
+        for (int l = 0; caps && l < L; ++l) {
             const int f = part_link[l];
             float X[2][3][B];
             for (int e = 0; e < 2; ++e) {
