@@ -141,6 +141,26 @@ def test_reinitialises_when_lost(world):
     assert float((body.joints(last[None])[0, 0] - body.joints(truth[9:10])[0, 0]).norm()) < 0.1
 
 
+@pytest.mark.parametrize("search_every", [0, 3])
+def test_a_filter_far_from_the_subject_is_brought_back_by_the_periodic_search(world, search_every):
+    """Teleported 3 m away and never lost (``lost_fit=0``), the filter is brought back by the search's
+    hypothesis (``search_every``), on a frame marked as a re-initialisation; without it, it walks back
+    a step at a time (about 0.25 m a frame here) and is still far away after 7 frames."""
+    body, cams, truth, maps = world
+    diffusion = make_diffusion("static", particles=200, points=10)
+    filt = FactoredFilter(body, Likelihood(body, scores="PC"), diffusion, 30.0, lost_fit=0.0, search_every=search_every)
+    filt.step(maps[0])
+    far = truth[0].clone()
+    far[0] += 3.0
+    filt.reset(far)
+    flags = [filt.step(m).reinitialised for m in maps[1:8]]
+    err = float((body.joints(filt.history[-1][None])[0, 0] - body.joints(truth[7:8])[0, 0]).norm())
+    if search_every:
+        assert any(flags) and err < 0.1, (flags, err)
+    else:
+        assert not any(flags) and err > 0.5, (flags, err)
+
+
 def _heading_error_deg(body, poses, truth):
     """Per frame, the angle (degrees) between the estimate's hip line and the truth's, seen from above."""
     li, ri = body.joint_names.index("LHip"), body.joint_names.index("RHip")

@@ -94,7 +94,14 @@ class FilterSettings:
             its estimate explains the frame better by more than ``turn_margin`` (the fused log
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
-        turn_margin: see ``turn_every``.
+        turn_margin: see ``turn_every`` and ``search_every``.
+        search_every: every this many frames (0: never), with at least two cameras seeing the
+            subject, the frame is also filtered from a search for the subject anew (the search of a
+            re-initialisation, its best pose walked ``init_passes`` times), and that set is kept when
+            its estimate explains the frame better by more than ``turn_margin`` (as a turned set is);
+            the frame is then a re-initialisation. A tracker locked on a wrong pose (40 cm off, the
+            truth's pose scoring 9-18 log units higher) otherwise stays there until its fit drops
+            below ``lost_fit``.
         start: how the tracking of a capture starts where its first seconds are tracked before the
             run: ``body.shape=auto`` (:meth:`~mocap_torch.tracker.Tracker.calibrate_shape`, with the
             shape fit) or a ``body_shape.json`` (:meth:`~mocap_torch.tracker.Tracker.start_pass`, without);
@@ -135,6 +142,7 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
+    search_every: int = 0
     start: str = "backward"
     ensemble: int = 1
     refine: str = "estimate"
@@ -158,7 +166,7 @@ class FilterSettings:
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
         check_choice(self.start, STARTS, "start")
-        for k in ("limb_search", "turn_every"):
+        for k in ("limb_search", "turn_every", "search_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
@@ -346,6 +354,7 @@ class FactoredFilter:
         self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
+        self._since_search = 0  # frames since the last search hypothesis (search_every)
         self.backward = False  # frames come in reverse order (Tracker.calibrate_shape): O's displacement is turned round
         self.start_pose: torch.Tensor | None = None  # a pose that takes the next search's place (forget)
 
@@ -390,7 +399,7 @@ class FactoredFilter:
         self.particles = self.log_w = None
         self.start_pose = start_pose
         self.history.clear()
-        self._low_fit = self._since_turn = 0
+        self._low_fit = self._since_turn = self._since_search = 0
         self.backward = False
 
     # ------------------------------------------------------------ one frame
@@ -470,10 +479,10 @@ class FactoredFilter:
             starts = []
             for p in poses:
                 self.reset(p)
-                starts.append((self.particles, self.log_w, False))
+                starts.append((self.particles, self.log_w, False, True))
             self.history.clear()
             self._low_fit = 0
-            self._since_turn = 0
+            self._since_turn = self._since_search = 0
             reinit = True
             timings["init"] = time.perf_counter() - t0
 
@@ -504,16 +513,25 @@ class FactoredFilter:
             # or stepping sideways, O scores both headings alike and the silhouettes decide alone
             periodic = self._since_turn >= cfg.turn_every and (moving or "O" not in self.likelihood.selected)
             if cfg.turn_every and (away or periodic):
-                starts = [(q, lw, False), (self.body.turned_around(q), lw, True)]
+                starts = [(q, lw, False, False), (self.body.turned_around(q), lw, True, False)]
                 self._since_turn = 0
             elif away:
                 q, flipped = self.body.turned_around(q), True
             if starts is None:
-                starts = [(q, lw, False)]
+                starts = [(q, lw, False, False)]
+            self._since_search += 1
+            if cfg.search_every and self._since_search >= cfg.search_every and seen >= 2:
+                t0 = time.perf_counter()
+                found = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid)[0]
+                n = self.diffusion.count
+                found = self.body.clamp(found.to(self.body.dtype).expand(n, -1).clone())
+                starts.append((found, torch.zeros(n, dtype=self.body.dtype, device=self.body.device), False, True))
+                self._since_search = 0
+                timings["init"] = time.perf_counter() - t0
         t_diff = t_lik = t_ref = 0.0
         best = None
-        for k, (q0, lw0, turned) in enumerate(starts):
-            q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, reinit)
+        for k, (q0, lw0, turned, searched) in enumerate(starts):
+            q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, searched)
             t0 = time.perf_counter()
             pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
             t_ref += time.perf_counter() - t0
@@ -521,9 +539,13 @@ class FactoredFilter:
             # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
             margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
             if best is None or obj < best[0] - margin:
-                best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned)
-        _, pose, q, lw, self.stages, turned = best
+                best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned, searched)
+        _, pose, q, lw, self.stages, turned, searched = best
         flipped = flipped or turned
+        if searched and not reinit:  # the search's set won: the frame is a re-initialisation
+            reinit = True
+            self.history.clear()
+            self._since_turn = 0
         self.particles, self.log_w = q, lw
         if cfg.refinement.mode != "none":
             timings["refine"] = t_ref
