@@ -147,8 +147,7 @@ def test_a_filter_far_from_the_subject_is_brought_back_by_the_periodic_search(wo
     hypothesis (``search_every``), on a frame marked as a re-initialisation; without it, it walks back
     a step at a time (about 0.25 m a frame here) and is still far away after 7 frames."""
     body, cams, truth, maps = world
-    diffusion = make_diffusion("static", particles=200, points=10)
-    filt = FactoredFilter(body, Likelihood(body, scores="PC"), diffusion, 30.0, lost_fit=0.0, search_every=search_every)
+    filt = FactoredFilter(body, Likelihood(body, scores="PC"), make_diffusion("adaptive", particles=50), 30.0, lost_fit=0.0, search_every=search_every)
     filt.step(maps[0])
     far = truth[0].clone()
     far[0] += 3.0
