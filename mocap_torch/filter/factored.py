@@ -347,6 +347,10 @@ class FactoredFilter:
         self.fps = float(fps)
         self.generator = torch.Generator(device=body.device)
         self.generator.manual_seed(int(seed))
+        # the search hypothesis' own draws (search_every): the filter's stream is the same whether or not it is
+        # tested, so a run with it follows the run without it until the search's set first wins
+        self._search_generator = torch.Generator(device=body.device)
+        self._search_generator.manual_seed(int(seed) + 104729)
         self.step_size = body.max_step(self.fps)
         self.particles: torch.Tensor | None = None
         self.log_w: torch.Tensor | None = None
@@ -377,7 +381,7 @@ class FactoredFilter:
             a, b = b, a
         return torch.stack([a[tx] - b[tx], a[ty] - b[ty]])
 
-    def _limb_candidates(self, q: torch.Tensor, dofs: tuple[int, ...], n: int) -> torch.Tensor:
+    def _limb_candidates(self, q: torch.Tensor, dofs: tuple[int, ...], n: int, generator: torch.Generator) -> torch.Tensor:
         """``n`` particles drawn from ``q`` with the limb's ``dofs`` spread anew over their joint limits.
 
         A regular lattice over the limits (every degree of freedom takes ``n``
@@ -385,9 +389,9 @@ class FactoredFilter:
         frames fill the gaps.
         """
         d = torch.as_tensor(dofs, dtype=torch.long, device=q.device)
-        base = q[torch.randint(q.shape[0], (n,), generator=self.generator, device=q.device)].clone()
+        base = q[torch.randint(q.shape[0], (n,), generator=generator, device=q.device)].clone()
         u = lattice(n, d.numel(), q.dtype, q.device)  # (n, d) in (-1, 1)
-        shift = torch.rand(d.numel(), generator=self.generator, dtype=q.dtype, device=q.device) * 2.0
+        shift = torch.rand(d.numel(), generator=generator, dtype=q.dtype, device=q.device) * 2.0
         u = torch.remainder(u + 1.0 + shift, 2.0) * 0.5  # (0, 1)
         lo, hi = self.body.lower[d], self.body.upper[d]
         base[:, d] = lo + u * (hi - lo)
@@ -403,8 +407,10 @@ class FactoredFilter:
         self.backward = False
 
     # ------------------------------------------------------------ one frame
-    def _walk(self, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, reinit: bool):
-        """One frame's walk of the factor tree from particles ``q`` (weights ``lw``): ``(q, lw, stages, t_diffusion, t_likelihood)``."""
+    def _walk(self, q: torch.Tensor, lw: torch.Tensor, maps: FrameMaps, disp, reinit: bool, generator: torch.Generator | None = None):
+        """One frame's walk of the factor tree from particles ``q`` (weights ``lw``): ``(q, lw, stages, t_diffusion, t_likelihood)``.
+        Its random draws come from ``generator`` (the filter's own when None)."""
+        generator = self.generator if generator is None else generator
         cfg = self.settings
         t_diff = t_lik = 0.0
         stages: list = []
@@ -418,7 +424,7 @@ class FactoredFilter:
             for i, factor in enumerate(self.body.factors):
                 for j, dofs in enumerate(self.diffusion.stages(factor.dofs)):
                     t0 = time.perf_counter()
-                    q = self.body.clamp(self.diffusion(q, lw, dofs, step, self.generator))
+                    q = self.body.clamp(self.diffusion(q, lw, dofs, step, generator))
                     t1 = time.perf_counter()
                     whole = cfg.root_parts == "whole" or (reinit and k < passes - 1)
                     parts = None if (i == 0 and whole) else factor.cumulative_parts
@@ -426,7 +432,7 @@ class FactoredFilter:
                         limb_dofs, limb_parts = self.body.subtree(i)
                         parts = tuple(sorted(set(factor.cumulative_parts) | set(limb_parts)))
                         if cfg.limb_search and j == 0:
-                            q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search)])
+                            q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search, generator)])
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
                     stages.append((i, q, lw))
@@ -479,7 +485,7 @@ class FactoredFilter:
             starts = []
             for p in poses:
                 self.reset(p)
-                starts.append((self.particles, self.log_w, False, True))
+                starts.append((self.particles, self.log_w, False, "init"))
             self.history.clear()
             self._low_fit = 0
             self._since_turn = self._since_search = 0
@@ -513,25 +519,26 @@ class FactoredFilter:
             # or stepping sideways, O scores both headings alike and the silhouettes decide alone
             periodic = self._since_turn >= cfg.turn_every and (moving or "O" not in self.likelihood.selected)
             if cfg.turn_every and (away or periodic):
-                starts = [(q, lw, False, False), (self.body.turned_around(q), lw, True, False)]
+                starts = [(q, lw, False, None), (self.body.turned_around(q), lw, True, None)]
                 self._since_turn = 0
             elif away:
                 q, flipped = self.body.turned_around(q), True
             if starts is None:
-                starts = [(q, lw, False, False)]
+                starts = [(q, lw, False, None)]
             self._since_search += 1
             if cfg.search_every and self._since_search >= cfg.search_every and seen >= 2:
                 t0 = time.perf_counter()
                 found = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid)[0]
                 n = self.diffusion.count
                 found = self.body.clamp(found.to(self.body.dtype).expand(n, -1).clone())
-                starts.append((found, torch.zeros(n, dtype=self.body.dtype, device=self.body.device), False, True))
+                starts.append((found, torch.zeros(n, dtype=self.body.dtype, device=self.body.device), False, "periodic"))
                 self._since_search = 0
                 timings["init"] = time.perf_counter() - t0
         t_diff = t_lik = t_ref = 0.0
         best = None
         for k, (q0, lw0, turned, searched) in enumerate(starts):
-            q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, searched)
+            gen = self._search_generator if searched == "periodic" else None
+            q, lw, stages, td, tl = self._walk(q0, lw0, maps, disp, searched is not None, gen)
             t0 = time.perf_counter()
             pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
             t_ref += time.perf_counter() - t0
@@ -542,7 +549,7 @@ class FactoredFilter:
                 best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned, searched)
         _, pose, q, lw, self.stages, turned, searched = best
         flipped = flipped or turned
-        if searched and not reinit:  # the search's set won: the frame is a re-initialisation
+        if searched == "periodic":  # the search's set won: the frame is a re-initialisation
             reinit = True
             self.history.clear()
             self._since_turn = 0
