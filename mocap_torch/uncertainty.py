@@ -83,7 +83,7 @@ def factor_spread(body, stages, owners: torch.Tensor, native: bool = False) -> t
     the later factors' resampling narrows the set down to a few ancestors; all the sets go
     through one forward kinematics pass: with ``native``, where it can, the C library's
     (:func:`~mocap_torch.scores.native.pose_joints_native`: 920 poses of the full body in
-    0.5 ms against 13 eager, one thread).
+    1.0 ms against 20 eager, one thread, the other core busy; the same joints).
     """
     last = {}
     for i, q, lw in stages:

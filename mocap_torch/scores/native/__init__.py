@@ -12,9 +12,9 @@ operation, so the sums agree to float32 rounding (``tests/test_kernel.py``).
 :func:`pose_capsules_native` computes what the lattice kernel takes from the poses: the forward
 kinematics of :class:`~mocap_torch.body.BodyModel` and the projection of each part's axis end points
 into every camera (:func:`~mocap_torch.render.raster.project_parts`), in one pass over tiles of 16
-particles. Compiled, those two stages were three torch graphs to trace on a run's first frame, and
-cost 28.6 ms of a 4,000-particle call on two threads (eager: 75); this takes 4.7 (the full body,
-four cameras). Its operations come in another order than the tensor path's, so the capsules agree
+particles. Compiled, those two stages were two of the three torch graphs a run traced on its first
+frame, and cost 28.6 ms of a 4,000-particle call on two threads (eager: 75); this takes 4.7 (the
+full body, four cameras). Its operations come in another order than the tensor path's, so the capsules agree
 with it to float32 rounding, not to the bit (``tests/test_kernel.py``).
 
 The same library holds three image helpers of the CPU path, each checked
