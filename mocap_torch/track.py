@@ -37,6 +37,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from tqdm import tqdm
 
+from ._exit import exit_now
 from .bookkeeping import (
     STEADY_AFTER, SignalGuard, config_hash, discard_hydra_only, git_commit, is_complete, provenance, resume_command, steady_fps,
 )  # fmt: skip
@@ -571,9 +572,11 @@ def _hydra_entry():
 
 
 def main() -> None:
-    """Console entry point."""
+    """Console entry point. A run that returns normally ends without the interpreter's teardown
+    (:func:`~mocap_torch._exit.exit_now`: 1.6-2.0 s saved a command); one that exits with a code leaves as usual."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     _hydra_entry()
+    exit_now(0)
 
 
 if __name__ == "__main__":
