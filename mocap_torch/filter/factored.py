@@ -365,9 +365,13 @@ class FactoredFilter:
     # ------------------------------------------------------------ state
     def reset(self, pose: torch.Tensor) -> None:
         """Start from ``pose (D,)``: every particle there, equal weights."""
+        self.particles, self.log_w = self._set_at(pose)
+
+    def _set_at(self, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A particle set at ``pose (D,)``: every particle there, equal (zero) log weights."""
         n = self.diffusion.count
-        self.particles = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
-        self.log_w = torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
+        q = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
+        return q, torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
 
     def displacement(self) -> torch.Tensor | None:
         """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None
@@ -529,9 +533,7 @@ class FactoredFilter:
             if cfg.search_every and self._since_search >= cfg.search_every and seen >= 2:
                 t0 = time.perf_counter()
                 found = initial_poses(self.body, self.likelihood, maps, floor_bounds(maps.cameras), cfg.init_grid)[0]
-                n = self.diffusion.count
-                found = self.body.clamp(found.to(self.body.dtype).expand(n, -1).clone())
-                starts.append((found, torch.zeros(n, dtype=self.body.dtype, device=self.body.device), False, "periodic"))
+                starts.append((*self._set_at(found), False, "periodic"))
                 self._since_search = 0
                 timings["init"] = time.perf_counter() - t0
         t_diff = t_lik = t_ref = 0.0
