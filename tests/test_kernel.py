@@ -185,7 +185,8 @@ def test_likelihood_native_equals_tensor_path(frame):
 @pytest.mark.parametrize("name", ["paper8", "full"])
 def test_native_poses_are_the_tensor_paths_capsules(name):
     """The C library's forward kinematics and projection against ``body(q).axes`` through ``project_parts``, and its joints:
-    37 particles (two tiles of 16 and a partial one), another shape, distorted cameras, a camera the body is behind."""
+    37 particles (two tiles of 16 and a partial one; and 32, whole tiles, whose poses went unpadded and were once
+    read transposed), another shape, distorted cameras, a camera the body is behind."""
     from mocap_torch.cameras import Cameras
     from mocap_torch.render.raster import project_parts
     from mocap_torch.scores.kernel import Capsules
@@ -208,6 +209,10 @@ def test_native_poses_are_the_tensor_paths_capsules(name):
         tol = 2e-4 if field in ("ax", "ay", "bx", "by") else 1e-5  # pixels (hundreds; near a camera millions), radii, metres
         torch.testing.assert_close(a[want_valid], b[want_valid], rtol=1e-5, atol=tol, msg=lambda m, f=field: f"{f}: {m}")
     torch.testing.assert_close(native.pose_joints_native(model, qs), model.joints(qs), rtol=1e-6, atol=1e-6)
+    whole, _ = native.pose_capsules_native(model, qs[:32], cams)
+    for field, a, b in zip(Capsules._fields, whole, got):
+        assert torch.equal(a, b[..., :32]), field
+    assert torch.equal(native.pose_joints_native(model, qs[:32]), native.pose_joints_native(model, qs)[:32])
     # the likelihood takes them where no gradient flows
     lik = Likelihood(model, native=True)
     with torch.no_grad():

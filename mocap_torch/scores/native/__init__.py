@@ -329,7 +329,7 @@ def _poses(body, q: torch.Tensor, cameras, min_depth: float, capsules: bool, joi
     P, L, J = q.shape[0], body.L, body.J
     V = len(cameras) if capsules else 0
     stride = -(-max(P, 1) // 16) * 16  # whole tiles of lattice.c's B = 16 particles: the lanes past P read zeros
-    qt = torch.nn.functional.pad(q.detach().t(), (0, stride - P))  # (D, stride), contiguous
+    qt = torch.nn.functional.pad(q.detach().t(), (0, stride - P)).contiguous()  # (D, stride); pad by 0 returns the transposed view
     cos, sin = torch.cos(qt), torch.sin(qt)
     off_t = body.off_t.to(torch.float32).contiguous()
     pts = body.part_pts.to(torch.float32).contiguous()
