@@ -33,9 +33,10 @@ import torch.nn.functional as F
 
 from ._checks import check_choice, check_positive
 from .scores import FrameMaps, FrameStack, Likelihood
+from .scores.likelihood import compile_function
 from .scores import native
 
-__all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit"]
+__all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit", "Adam"]
 
 REFINE_MODES = ("none", "estimate", "topk")
 
@@ -109,6 +110,28 @@ def _pose_loss(likelihood: Likelihood, q, maps: FrameMaps, silhouette, displacem
     return loss
 
 
+class Adam:
+    """``torch.optim.Adam``'s update (its defaults: betas 0.9 and 0.999, eps 1e-8, no weight decay) of
+    tensors in place, each with its learning rate, given their gradients. Written out because
+    ``torch.optim``'s optimisers import dynamo at their construction (about 2 s of a run that compiles
+    nothing, the CPU default); the same steps to float32 rounding (``tests/test_refine.py``)."""
+
+    def __init__(self, params: list[tuple[torch.Tensor, float]], betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+        self.params = params
+        self.betas, self.eps, self.t = betas, eps, 0
+        self.m = [torch.zeros_like(p) for p, _ in params]
+        self.v = [torch.zeros_like(p) for p, _ in params]
+
+    @torch.no_grad()
+    def step(self, grads=None) -> None:
+        """One step; ``grads`` one per tensor (their ``.grad`` when None)."""
+        (b1, b2), self.t = self.betas, self.t + 1
+        for (p, lr), g, m, v in zip(self.params, grads if grads is not None else [p.grad for p, _ in self.params], self.m, self.v):
+            m.mul_(b1).add_(g, alpha=1 - b1)
+            v.mul_(b2).addcmul_(g, g, value=1 - b2)
+            p.addcdiv_(m, (v / (1 - b2**self.t)).sqrt().add_(self.eps), value=-lr / (1 - b1**self.t))
+
+
 _COMPILED: dict = {}
 
 
@@ -124,7 +147,7 @@ def _loss_function(compiled: bool):
         return _pose_loss
     fn = _COMPILED.get("pose")
     if fn is None:
-        fn = _COMPILED["pose"] = torch.compile(_pose_loss, dynamic=False, options={"cpp.threads": 1})
+        fn = _COMPILED["pose"] = compile_function(_pose_loss, dynamic=False, options={"cpp.threads": 1})
     return fn
 
 
@@ -153,13 +176,15 @@ def refine_poses(
     q0 = q0.detach()
     if displacement is None:  # O is 0 either way; one compiled graph for both
         displacement = q0.new_zeros(2)
-    u = torch.zeros_like(q0, requires_grad=True)
-    opt = torch.optim.Adam([u], lr=settings.step_size)
-    loss_fn = _loss_function(likelihood.compiled)
     args = (displacement, previous, unit, float(settings.prior))
+    if _differences(likelihood, q0):
+        return _refine_by_differences(likelihood, q0, maps, sil, unit, args, settings)
+    u = torch.zeros_like(q0, requires_grad=True)
+    opt = Adam([(u, settings.step_size)])
+    loss_fn = _loss_function(likelihood.compiled)
     with torch.enable_grad():
         for _ in range(settings.steps):
-            opt.zero_grad(set_to_none=True)
+            u.grad = None
             q = q0 + u * unit
             try:
                 loss = loss_fn(likelihood, q, maps, sil, *args)
@@ -183,6 +208,44 @@ def refine_poses(
     with torch.no_grad():
         better = after < before
         return torch.where(better[:, None], q, q0), torch.where(better, after, before)
+
+
+# the central differences' step, in units of each degree of freedom's max change in one frame (a third of
+# Adam's usual step, 0.3): on sequenceB_1's frame, near its pose, their gradient pointed where autograd's does
+# (cosine 0.87-1.0 over 12 poses); at a tenth of this, 0.54-1.0, lattice points passing into other parts
+# (steps in the objective) outweighing its slope
+DIFFERENCE_STEP = 0.1
+
+
+def _differences(likelihood: Likelihood, q: torch.Tensor) -> bool:
+    """Whether :func:`refine_poses` takes its gradients by central differences of the C library's objective
+    (CPU float32 with ``likelihood.native``) instead of autograd through the tensor path."""
+    with torch.no_grad():
+        return likelihood.native and native.supports_poses(likelihood.body, q)
+
+
+@torch.no_grad()
+def _refine_by_differences(likelihood: Likelihood, q0, maps, sil, unit, args, settings: RefineSettings):
+    """:func:`refine_poses` on the CPU with the C library: the same Adam steps, each gradient
+    ``(f(q + h e_d) - f(q - h e_d)) / 2h`` of the objective (``h``: :data:`DIFFERENCE_STEP` units),
+    every candidate's ``2 D`` neighbours scored in one call. Nothing is traced or compiled; the objective
+    is the tensor path's to float32 rounding (bilinear lookups, the same smoothed silhouette), and the
+    differences also see what autograd treats as constant (a lattice point passing into another part)."""
+    body = likelihood.body
+    K, D = q0.shape
+    h = DIFFERENCE_STEP * unit.to(q0.dtype)
+    offsets = torch.cat([torch.diag(h), -torch.diag(h)])  # (2D, D)
+    u = torch.zeros_like(q0)
+    opt = Adam([(u, settings.step_size)])
+    for _ in range(settings.steps):
+        q = q0 + u * unit
+        f = _pose_loss(likelihood, (q[:, None, :] + offsets).reshape(-1, D), maps, sil, *args).view(K, 2, D)
+        opt.step([(f[:, 0] - f[:, 1]) / (2 * h) * unit])  # d objective / du, (K, D)
+        u.copy_((_project(body, q0 + u * unit) - q0) / unit)  # back into the joint limits
+    q = _project(body, q0 + u * unit)
+    before, after = _pose_loss(likelihood, torch.cat([q0, q]), maps, maps.silhouette, *args).view(2, K)
+    better = after < before
+    return torch.where(better[:, None], q, q0), torch.where(better, after, before)
 
 
 @dataclass
@@ -262,7 +325,7 @@ def fit_shape(
     v = torch.zeros(len(groups), dtype=body.dtype, device=body.device, requires_grad=True)
     q0 = poses.detach().to(body.dtype)
     u = torch.zeros_like(q0, requires_grad=True)
-    opt = torch.optim.Adam([{"params": [v], "lr": step_size}, {"params": [u], "lr": pose_step_size}])
+    opt = Adam([(v, step_size), (u, pose_step_size)])
     # the frames stacked once for every step (the smoothed silhouettes for the gradients, the frames' own to judge)
     frames = {False: FrameStack.of(maps), True: FrameStack.of(maps, [smooth_silhouette(m.silhouette, blur) for m in maps])}
 
@@ -274,7 +337,7 @@ def fit_shape(
         start = float(total(base, q0, False, torch.zeros_like(v)))
     with torch.enable_grad():
         for _ in range(steps):
-            opt.zero_grad(set_to_none=True)
+            v.grad = u.grad = None
             shape = base * torch.exp(v @ member)
             total(shape, _project(body, q0 + u * unit), True, v).backward()
             opt.step()

@@ -63,7 +63,7 @@ def test_compiled_scores_equal_eager(frame_maps):
                 assert a[k].shape == b[k].shape == (n, len(maps.cameras))
                 torch.testing.assert_close(b[k], a[k], rtol=1e-4, atol=1e-4)
             torch.testing.assert_close(fast(q, maps, parts=parts), eager(q, maps, parts=parts), rtol=1e-4, atol=1e-3)
-    assert not fast._compiled == {}, "the compiled likelihood fell back to eager"
+    assert fast._compiled, "the compiled likelihood fell back to eager"
     # scored in blocks (333 particles in blocks of 100): the same scores
     blocks = Likelihood(body, scores="PC", compile=False, chunk=100)
     for k, v in eager.scores(q, maps).items():

@@ -22,6 +22,7 @@ Settings that decide the result live in the frozen :class:`LikelihoodSettings`;
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -224,15 +225,34 @@ class FrameStack:
         return cls(maps, sils, torch.cat(sils), torch.cat([m.distance for m in maps]), occ, torch.cat([m.silhouette_area for m in maps]), weight)
 
 
+_recompile_limit = 0
+
+
 def allow_recompiles(limit: int = 64) -> None:
     """Raise dynamo's per-function recompile limit for this process (an application's choice, not the library's).
 
     Every :class:`Likelihood` in a process shares the compiled variants of its
     stages (one per body, camera count, map size and score selection): a
     sweep or a benchmark in one process needs more than dynamo's default 8
-    before a stage would silently fall back to eager.
+    before a stage would silently fall back to eager. Applied when the
+    process first compiles (:func:`compile_function`): importing dynamo costs
+    about 3 s, which a run that compiles nothing (the CPU default) does not pay.
     """
-    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, int(limit))
+    global _recompile_limit
+    _recompile_limit = max(_recompile_limit, int(limit))
+    if "torch._dynamo" in sys.modules:
+        _apply_recompile_limit()
+
+
+def _apply_recompile_limit() -> None:
+    if _recompile_limit:
+        torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, _recompile_limit)
+
+
+def compile_function(fn, **kwargs):
+    """``torch.compile(fn, **kwargs)`` with :func:`allow_recompiles`' limit applied first."""
+    _apply_recompile_limit()
+    return torch.compile(fn, **kwargs)
 
 
 class Likelihood(nn.Module):
@@ -280,14 +300,22 @@ class Likelihood(nn.Module):
         # separate compiled stages: fused as one graph, inductor recomputes the
         # kinematics inside the per-point loops, which is slower than apart
         self._stages = {"kinematics": self._kinematics_impl, "projection": self._projection_impl, "scores": self._scores_impl, "keypoints": self._keypoints_impl}
-        if compile and body.device.type == "cpu":
-            remember_vec_isa()  # inductor's check of the CPU, done once per machine instead of once per process
-        self._compiled = {k: torch.compile(f, dynamic=None) for k, f in self._stages.items()} if compile else {}
+        # the compiled stages are made at their first call (None until then): a likelihood whose every call
+        # the C library computes (the CPU default but for gradients) never imports inductor
+        self._compiled: dict | None = None if compile else {}
 
     @property
     def compiled(self) -> bool:
         """The sample path runs compiled (False after a failed compile fell back to eager)."""
-        return bool(self._compiled)
+        return self._compiled is None or bool(self._compiled)
+
+    def _compiled_stage(self, stage: str):
+        """The compiled ``stage`` (None: eager), the stages compiled at the first call that needs one."""
+        if self._compiled is None:
+            if self.body.device.type == "cpu":
+                remember_vec_isa()  # inductor's check of the CPU, done once per machine instead of once per process
+            self._compiled = {k: compile_function(f, dynamic=None) for k, f in self._stages.items()}
+        return self._compiled.get(stage)
 
     @property
     def temperatures(self) -> dict[str, float]:
@@ -302,7 +330,7 @@ class Likelihood(nn.Module):
     def _run(self, stage: str, *args):
         """One stage, compiled when asked (falling back to eager if compiling fails), timed with ``profile``."""
         t = time.perf_counter() if self.profile else 0.0
-        fn = self._compiled.get(stage)
+        fn = self._compiled_stage(stage)
         if fn is None:
             out = self._stages[stage](*args)
         else:
@@ -392,7 +420,7 @@ class Likelihood(nn.Module):
         """:func:`lattice_overlap` of the settings' lattice, by the C kernel where it can."""
         s = self.settings
         if self._native_ok(caps, lookup):
-            return native.lattice_overlap_native(caps, valid, part_weight, silhouette, distance, max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, union, occluders)
+            return native.lattice_overlap_native(caps, valid, part_weight, silhouette, distance, max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, union, occluders, lookup)
         return lattice_overlap(caps, valid, part_weight, silhouette, distance, max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, union, occluders, lookup)
 
     def part_weight(self, parts) -> torch.Tensor:
@@ -603,17 +631,23 @@ class Likelihood(nn.Module):
         proportions (:meth:`~mocap_torch.body.BodyModel.forward`),
         ``silhouette (V, 1, H, W)`` the frame's (a smoothed one gives the
         gradients a wider reach) and ``p_form`` the form of P
-        (:func:`~mocap_torch.scores.functional.pixel_score`). Eager, for autograd.
+        (:func:`~mocap_torch.scores.functional.pixel_score`). Eager, for autograd; with ``native``,
+        where no gradient is asked for and the body keeps its shape, the C library computes the
+        capsules and the bilinear lookups' sums (the same values to float32 rounding).
         """
         s, T = self.settings, self.temperatures
         total = torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
         pixel, chamfer = "P" in self.selected, "C" in self.selected
+        kin = None
         if pixel or chamfer:
-            kin = self.body(q, shape=shape)
-            caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
-            o = lattice_overlap(
+            if shape is None and self.native and native.supports_poses(self.body, q):  # no gradient asked for: the C library
+                caps, valid = native.pose_capsules_native(self.body, q, maps.cameras)
+            else:
+                kin = self.body(q, shape=shape)
+                caps, valid = self._projection_impl(kin.axes, kin.radii, maps.cameras)
+            o = self._lattice(
                 caps, valid, self.part_weight(None), maps.silhouette if silhouette is None else silhouette, maps.distance,
-                maps.max_distance, s.n_along, s.n_across, s.n_outline, pixel, chamfer, s.union, self._occluders(maps), "bilinear",
+                maps.max_distance, pixel, chamfer, s.union, self._occluders(maps), "bilinear",
             )  # fmt: skip
             cw = torch.ones(len(maps.cameras), dtype=q.dtype, device=q.device) if maps.camera_weight is None else maps.camera_weight.to(q.dtype)
             total = total + self._image_terms(o, maps.silhouette_area[:, None], cw[:, None], p_form)
@@ -623,7 +657,7 @@ class Likelihood(nn.Module):
         if "O" in self.selected and use_orientation:
             total = total + self.O(q[:, self.body.heading_dof], displacement) / T["O"]
         if s.floor is not None:
-            if not (pixel or chamfer):
+            if kin is None:
                 kin = self.body(q, shape=shape)
             total = total + self.floor(q, axes=kin.axes, radii=kin.radii)
         return -total

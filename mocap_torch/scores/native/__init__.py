@@ -135,7 +135,7 @@ def _load():
     f = lib.mocap_lattice_overlap
     f.restype = ctypes.c_int
     p, i = ctypes.c_void_p, ctypes.c_int
-    f.argtypes = [p, p, p, p, p, i, i, i, i, i, ctypes.c_float, i, i, i, i, i, i, i, p, p, p, p]
+    f.argtypes = [p, p, p, p, p, i, i, i, i, i, ctypes.c_float, i, i, i, i, i, i, i, i, p, p, p, p]
     g = lib.mocap_blur_separable
     g.restype = ctypes.c_int
     g.argtypes = [p, p, p, i, i, i, p, i, i]
@@ -165,10 +165,10 @@ def available() -> bool:
 
 
 def supports(capsules: Capsules, lookup: str, needs_grad: bool) -> bool:
-    """The C kernel can compute this call: CPU float32, nearest lookups, no gradients, at most 64 parts."""
+    """The C kernel can compute this call: CPU float32, no gradients, at most 64 parts (either lookup)."""
     ax = capsules.ax
     return (
-        lookup == "nearest" and not needs_grad and ax.device.type == "cpu" and ax.dtype == torch.float32
+        lookup in ("nearest", "bilinear") and not needs_grad and ax.device.type == "cpu" and ax.dtype == torch.float32
         and ax.shape[1] <= MAX_PARTS and available()
     )  # fmt: skip
 
@@ -195,8 +195,12 @@ def lattice_overlap_native(
     chamfer: bool = True,
     union: bool = True,
     occluder_depth: torch.Tensor | None = None,
+    lookup: str = "nearest",
 ) -> Overlap:
-    """:func:`~mocap_torch.scores.kernel.lattice_overlap` with ``lookup="nearest"``, by the C kernel: the sums ``(V, P)``."""
+    """:func:`~mocap_torch.scores.kernel.lattice_overlap` by the C kernel: the sums ``(V, P)`` (``lookup``
+    ``"nearest"`` or ``"bilinear"``, the values without their gradient)."""
+    if lookup not in ("nearest", "bilinear"):
+        raise ValueError(f"lookup must be 'nearest' or 'bilinear', got {lookup!r}")
     lib = _required()
     V, L, P = valid.shape
     base = capsules.ax._base  # pose_capsules_native's (8, V, L, P), whose views they are: no copy
@@ -213,7 +217,7 @@ def lattice_overlap_native(
     out = torch.zeros(4, V, P, dtype=torch.float32)
     rc = lib.mocap_lattice_overlap(
         caps.data_ptr(), present.data_ptr(), sil_p, dist_p, occ_p, V, L, P, H, W, float(max_distance),
-        int(n_along), int(n_across), int(n_outline), int(pixel), int(chamfer), int(union), int(torch.get_num_threads()),
+        int(n_along), int(n_across), int(n_outline), int(pixel), int(chamfer), int(union), int(lookup == "bilinear"), int(torch.get_num_threads()),
         out[0].data_ptr(), out[1].data_ptr(), out[2].data_ptr(), out[3].data_ptr(),
     )  # fmt: skip
     if rc != 0:

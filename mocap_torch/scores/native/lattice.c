@@ -1,4 +1,4 @@
-/* The lattice overlap kernel of mocap_torch.scores.kernel.lattice_overlap ("nearest" lookups), in C.
+/* The lattice overlap kernel of mocap_torch.scores.kernel.lattice_overlap ("nearest" or "bilinear" lookups), in C.
 
    Work comes in tiles of one camera and B particles (OpenMP threads over the tiles). The particles of a
    tile are the innermost, fixed-size arrays, so the compiler vectorises the arithmetic over them. The
@@ -37,6 +37,22 @@ static inline float read_nearest(const float *img, int H, int W, float x, float 
     int in = (u >= 0.0f) & (u <= (float)(W - 1)) & (v >= 0.0f) & (v <= (float)(H - 1));
     float value = img[in ? (int)v * W + (int)u : 0];
     return in ? value : outside;
+}
+
+/* image (H, W) at (x, y) by bilinear interpolation of its four pixels around it, as torch's grid_sample
+   (align_corners=True) reads ``image - outside`` with zeros padding, plus ``outside``: a neighbour off the
+   image adds nothing to the difference. Without a branch, as read_nearest. */
+static inline float read_bilinear(const float *img, int H, int W, float x, float y, float outside) {
+    float fx = floorf(x), fy = floorf(y);
+    float e = x - fx, n = y - fy; /* towards the east (x + 1) and south (y + 1) neighbours */
+    int u0 = (int)clampf(fx, -2.0f, (float)W), v0 = (int)clampf(fy, -2.0f, (float)H);
+    int u1 = u0 + 1, v1 = v0 + 1;
+    int iu0 = (u0 >= 0) & (u0 < W), iu1 = (u1 >= 0) & (u1 < W), iv0 = (v0 >= 0) & (v0 < H), iv1 = (v1 >= 0) & (v1 < H);
+    float nw = img[(iu0 & iv0) ? v0 * W + u0 : 0], ne = img[(iu1 & iv0) ? v0 * W + u1 : 0];
+    float sw = img[(iu0 & iv1) ? v1 * W + u0 : 0], se = img[(iu1 & iv1) ? v1 * W + u1 : 0];
+    nw = (iu0 & iv0) ? nw - outside : 0.0f; ne = (iu1 & iv0) ? ne - outside : 0.0f;
+    sw = (iu0 & iv1) ? sw - outside : 0.0f; se = (iu1 & iv1) ? se - outside : 0.0f;
+    return nw * ((1.0f - e) * (1.0f - n)) + ne * (e * (1.0f - n)) + sw * ((1.0f - e) * n) + se * (e * n) + outside;
 }
 
 /* cover[b] += presence of part q where it holds point (x[b], y[b]) (the tensor path's covered()) */
@@ -124,10 +140,12 @@ static inline void station(const Part *p, float along, float across, float n_alo
 }
 
 /* caps (8, V, L, P): ax, ay, bx, by, r0, r1, z0, z1; present (V, L, P); sil, dist, occ (V, H, W) or NULL;
-   inter, area, dsum, count (V, P), written where their sums are asked for. Returns 0, or -1 if L is too large. */
+   inter, area, dsum, count (V, P), written where their sums are asked for; bilinear: the silhouette and distance
+   read by read_bilinear (the tensor path's "bilinear" lookups; the obstacles stay nearest, as there), else by
+   read_nearest. Returns 0, or -1 if L is too large. */
 int mocap_lattice_overlap(const float *caps, const float *present, const float *sil, const float *dist, const float *occ,
                           int V, int L, int P, int H, int W, float max_distance, int n_along, int n_across, int n_outline,
-                          int pixel, int chamfer, int use_union, int threads,
+                          int pixel, int chamfer, int use_union, int bilinear, int threads,
                           float *inter, float *area, float *dsum, float *count) {
     if (L > MAX_PARTS) return -1;
     const int64_t VLP = (int64_t)V * L * P, LP = (int64_t)L * P, HW = (int64_t)H * W;
@@ -211,10 +229,17 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                             covers(parts, sel, n_sel, x, y, 0.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = wt[b] / (1.0f + cover[b]);
                         }
+                        if (bilinear) {
+                            for (int b = 0; b < B; ++b) {
+                                s_area[b] += wt[b];
+                                s_inter[b] += read_bilinear(S, H, W, x[b], y[b], 0.0f) * wt[b];
+                            }
+                        } else {
 #pragma omp simd /* every lane: those past the last particle have no presence, and their sums are not written */
-                        for (int b = 0; b < B; ++b) {
-                            s_area[b] += wt[b];
-                            s_inter[b] += read_nearest(S, H, W, x[b], y[b], 0.0f) * wt[b];
+                            for (int b = 0; b < B; ++b) {
+                                s_area[b] += wt[b];
+                                s_inter[b] += read_nearest(S, H, W, x[b], y[b], 0.0f) * wt[b];
+                            }
                         }
                     }
                 }
@@ -231,10 +256,17 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                             covers(parts, sel, n_sel, x, y, 1.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = cover[b] == 0.0f ? wt[b] : 0.0f;
                         }
+                        if (bilinear) {
+                            for (int b = 0; b < B; ++b) {
+                                s_d[b] += read_bilinear(D, H, W, x[b], y[b], max_distance) * wt[b];
+                                s_n[b] += wt[b];
+                            }
+                        } else {
 #pragma omp simd
-                        for (int b = 0; b < B; ++b) {
-                            s_d[b] += read_nearest(D, H, W, x[b], y[b], max_distance) * wt[b];
-                            s_n[b] += wt[b];
+                            for (int b = 0; b < B; ++b) {
+                                s_d[b] += read_nearest(D, H, W, x[b], y[b], max_distance) * wt[b];
+                                s_n[b] += wt[b];
+                            }
                         }
                     }
                 }
