@@ -11,6 +11,7 @@ from mocap_torch.body import load_body
 from mocap_torch.capture import Obstacle
 from mocap_torch.render.occluders import obstacle_depth
 from mocap_torch.scores import FrameMaps, Likelihood, chamfer_score, isa, lattice_overlap, native, pixel_score
+from mocap_torch.refine import smooth_silhouette
 
 
 def _lattice(ax, ay, bx, by, r0, r1, n_along, across):
@@ -139,11 +140,13 @@ needs_native = pytest.mark.skipif(not native.available(), reason="no C compiler:
 
 
 @needs_native
+@pytest.mark.parametrize("lookup", ["nearest", "bilinear"])
 @pytest.mark.parametrize("union", [False, True])
 @pytest.mark.parametrize("occluded", [False, True])
 @pytest.mark.parametrize("partial", [False, True])
-def test_native_kernel_equals_the_tensor_path(frame, union, occluded, partial):
-    """Within 1e-5 of lattice_overlap's sums, on 37 particles (two tiles of 16 and a partial one), parts absent."""
+def test_native_kernel_equals_the_tensor_path(frame, union, occluded, partial, lookup):
+    """Within 1e-5 of lattice_overlap's sums, on 37 particles (two tiles of 16 and a partial one), parts absent;
+    both lookups (bilinear on a smoothed silhouette, whose values between pixels differ from the nearest's)."""
     model, cams, maps, _, dist, occ = frame
     g = torch.Generator().manual_seed(5)
     qs = model.clamp(model.zero_pose(37) + 0.4 * torch.randn(37, model.D, generator=g))
@@ -152,12 +155,16 @@ def test_native_kernel_equals_the_tensor_path(frame, union, occluded, partial):
     caps, valid = lik._project(qs, cams)
     valid = valid & (torch.rand(valid.shape, generator=g) > 0.1)  # some parts behind the camera
     w = lik.part_weight(model.factors[1].cumulative_parts if partial else None)
-    args = (caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, True, True, union, occ if occluded else None)
-    want = lattice_overlap(*args, lookup="nearest")
-    got = native.lattice_overlap_native(*args)
+    sil = maps.silhouette if lookup == "nearest" else smooth_silhouette(maps.silhouette, 1.5)
+    args = (caps, valid, w, sil, dist, 30.0, 6, 3, 6, True, True, union, occ if occluded else None)
+    want = lattice_overlap(*args, lookup=lookup)
+    got = native.lattice_overlap_native(*args, lookup=lookup)
     for g_, w_ in zip(got, want):
         torch.testing.assert_close(g_, w_, rtol=1e-5, atol=1e-5)
     assert want.area.sum() > 0 and want.count.sum() > 0
+    if lookup == "bilinear":  # the lookups do differ: the test would see a kernel that read the nearest pixel
+        nearest = lattice_overlap(*args, lookup="nearest")
+        assert (nearest.inter - want.inter).abs().max() > 1e-2 and (nearest.distance_sum - want.distance_sum).abs().max() > 1e-2
     for pixel, chamfer in ((True, False), (False, True)):  # one sum alone: the other is None
         o = native.lattice_overlap_native(caps, valid, w, maps.silhouette, dist, 30.0, 6, 3, 6, pixel, chamfer, union, None)
         assert (o.inter is None) != pixel and (o.count is None) != chamfer
@@ -175,6 +182,9 @@ def test_likelihood_native_equals_tensor_path(frame):
             for k in a:
                 torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(fast.pixel(qs, fm, iou=True), ref.pixel(qs, fm, iou=True), rtol=1e-5, atol=1e-6)
+        # the refinement's objective (bilinear lookups), on the frame's silhouette and a smoothed one
+        for sil in (None, smooth_silhouette(fm.silhouette, 1.5)):
+            torch.testing.assert_close(fast.objective(qs, fm, silhouette=sil), ref.objective(qs, fm, silhouette=sil), rtol=1e-5, atol=1e-5)
     # with gradients asked for, the tensor path runs (the C kernel has none)
     q = qs.clone().requires_grad_(True)
     fast.objective(q, fm).sum().backward()

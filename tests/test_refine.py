@@ -7,8 +7,11 @@ import torch
 
 from _synthetic import maps_for, room_cameras, walk
 from mocap_torch.body import load_body
-from mocap_torch.refine import RefineSettings, refine_poses, smooth_silhouette
-from mocap_torch.scores import Likelihood
+from mocap_torch import refine
+from mocap_torch.refine import Adam, RefineSettings, refine_poses, smooth_silhouette
+from mocap_torch.scores import Likelihood, native
+
+needs_native = pytest.mark.skipif(not native.available(), reason="no C compiler: the native kernel cannot be built")
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +74,65 @@ def test_a_perturbed_pose_is_refined_back(frame):
     # the joint limits hold
     lo, hi = body.lower, body.upper
     assert bool(((q >= lo - 1e-9) & (q <= hi + 1e-9)).all())
+
+
+@needs_native
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_the_refinement_by_differences_brings_a_perturbed_pose_back(name):
+    """On the CPU with the C library (float32, ``native``) the refinement takes central differences of the C
+    objective, not autograd: the same perturbation as above is brought back as far, within the limits."""
+    body = load_body(name)
+    cams = room_cameras(160, 120)
+    q_true = walk(body, 12)[10:11].clone()
+    maps = maps_for(body, q_true, cams)
+    lik = Likelihood(body, scores="PC", native=True)
+    q0 = q_true.clone()
+    for dof, dv in (("lknee", 0.25), ("rknee", -0.2), ("lhip_flex", -0.25), ("rhip_flex", 0.2)):
+        q0[0, body.dof_names.index(dof)] += dv
+    q0[0, 0] += 0.04
+    q0 = body.clamp(q0)
+    assert refine._differences(lik, q0) and not refine._differences(Likelihood(body, scores="PC"), q0)
+    q, loss = refine_poses(lik, q0, maps, body.max_step(30.0), RefineSettings(mode="estimate", steps=30, step_size=0.3))
+
+    def joint_error(x):
+        return float((body.joints(x) - body.joints(q_true)).norm(dim=-1).mean())
+
+    before, after = joint_error(q0), joint_error(q)
+    assert after < 0.6 * before, (before, after)
+    with torch.no_grad():
+        assert float(loss[0]) < float(lik.objective(q0, maps)[0])
+    assert bool(((q >= body.lower - 1e-6) & (q <= body.upper + 1e-6)).all())
+
+
+def test_adam_takes_torch_optims_steps():
+    """refine.Adam against torch.optim.Adam: two tensors, their own learning rates, ten steps."""
+    g = torch.Generator().manual_seed(3)
+    grads = [(torch.randn(3, 5, generator=g), torch.randn(4, generator=g)) for _ in range(10)]
+    a, b = torch.zeros(3, 5, requires_grad=True), torch.zeros(4, requires_grad=True)
+    ref = torch.optim.Adam([{"params": [a], "lr": 0.3}, {"params": [b], "lr": 0.05}])
+    x, y = torch.zeros(3, 5), torch.zeros(4)
+    ours = Adam([(x, 0.3), (y, 0.05)])
+    for ga, gb in grads:
+        a.grad, b.grad = ga.clone(), gb.clone()
+        ref.step()
+        ours.step([ga, gb])
+    torch.testing.assert_close(x, a.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(y, b.detach(), rtol=1e-5, atol=1e-6)
+    assert a.detach().abs().min() > 0
+
+
+@needs_native
+def test_the_cpu_default_compiles_nothing():
+    """The particles' scores, the refinement and the shape fit of the tracker's CPU likelihood import neither
+    dynamo nor inductor (in a child process: this one has imported them for other tests)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    r = subprocess.run([sys.executable, str(here / "_compiles_nothing.py"), str(here)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, f"exit {r.returncode}: {r.stderr[-2000:]}"
+    assert r.stdout.strip().endswith("ok")
 
 
 def test_settings_are_checked():

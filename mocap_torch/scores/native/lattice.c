@@ -229,7 +229,7 @@ int mocap_lattice_overlap(const float *caps, const float *present, const float *
                             covers(parts, sel, n_sel, x, y, 0.0f, cover);
                             for (int b = 0; b < B; ++b) wt[b] = wt[b] / (1.0f + cover[b]);
                         }
-                        if (bilinear) {
+                        if (bilinear) { /* scalar: gcc does not vectorise the four gathers */
                             for (int b = 0; b < B; ++b) {
                                 s_area[b] += wt[b];
                                 s_inter[b] += read_bilinear(S, H, W, x[b], y[b], 0.0f) * wt[b];
