@@ -1,11 +1,12 @@
 """Gradient steps through the differentiable scores: a frame's pose, and the subject's body shape.
 
-The particle filter finds the basin; a few steps of a ``torch.optim``
-optimiser on the fused negative log score
-(:meth:`~mocap_torch.scores.Likelihood.objective`: P, C and O with bilinear
-lookups) descend to the bottom of it (after Gall et al., "Optimization and
-filtering for human motion capture", IJCV 2010). One machinery serves both
-uses:
+The particle filter finds the basin; a few Adam steps (:class:`Adam`) on the
+fused negative log score (:meth:`~mocap_torch.scores.Likelihood.objective`:
+P, C and O with bilinear lookups) descend to the bottom of it (after Gall et
+al., "Optimization and filtering for human motion capture", IJCV 2010). The
+gradient comes from autograd, or, for a frame's poses on the CPU with the C
+library, from central differences of its objective (nothing to compile). One
+machinery serves both uses:
 
 - :func:`refine_poses`: candidates ``(K, D)`` of one frame, batched, each
   moved within the joint limits (projected after every step), optionally
