@@ -689,3 +689,35 @@ def test_validate_images_off(tiny, caplog):
         b = cap.read(0)
     assert b.dropped == (("cam1", "unreadable"),)
     assert any(re.search(r"images/cam1/000000\.png: .* is 16x12", r.getMessage()) for r in caplog.records)
+
+
+@pytest.mark.parametrize("mode", ["RGB", "L", "RGBA", "P", "I;16"])
+def test_png_decoders_agree(tmp_path, monkeypatch, mode):
+    """8-bit grey and RGB PNGs decoded by libspng (pyspng) are Pillow's pixels; the other kinds go to Pillow.
+    A damaged file is the same CaptureError either way."""
+    from mocap_torch.capture import png
+
+    if png.pyspng is None:
+        pytest.skip("pyspng is not installed: Pillow decodes every file")
+    g = np.random.default_rng(3)
+    arr = g.integers(0, 256, (30, 40, 4 if mode == "RGBA" else 3), dtype=np.uint8)
+    im = Image.fromarray(arr[..., :3]) if mode != "RGBA" else Image.fromarray(arr, "RGBA")
+    if mode == "L":
+        im = im.convert("L")
+    elif mode == "P":
+        im = im.convert("P")
+    elif mode == "I;16":
+        im = Image.fromarray((g.integers(0, 65536, (30, 40))).astype(np.uint16))
+    path = tmp_path / "f.png"
+    im.save(path)
+    fast = png._read_image(path, (40, 30), "image")
+    monkeypatch.setattr(png, "pyspng", None)
+    slow = png._read_image(path, (40, 30), "image")
+    assert fast.dtype == slow.dtype and np.array_equal(fast, slow) and fast.flags.writeable
+    monkeypatch.undo()
+    with pytest.raises(CaptureError, match="is 40x30 but calibration.toml says 41x30"):
+        png._read_image(path, (41, 30), "image")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2] + data[-12:])  # the IEND kept, the image data cut
+    with pytest.raises(CaptureError, match="cannot read the image"):
+        png._read_image(path, (40, 30), "image")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mocap_torch.capture import load_capture
-from mocap_torch.capture.prefetch import ProcessFrames, process_frames
+from mocap_torch.capture.prefetch import ProcessFrames, process_frames, slot_count
 from mocap_torch.errors import CaptureError
 from mocap_torch.synth import cached_scene
 
@@ -122,3 +122,20 @@ def test_several_ranges_from_one_child(scene):
         for b in frames:  # the first stretch left after one frame
             break
         assert [b.index for b in frames] == [2, 3, 4]
+
+
+def test_the_child_decodes_as_far_ahead_as_memory_allows(scene, tmp_path):
+    """slot_count: the budget's slots, half of a small shared-memory folder's free space, never fewer than 3
+    nor more than 64 or the frames to decode; ProcessFrames takes it by default (and still streams every frame)."""
+    mb = 2**20
+    assert slot_count(4 * mb, 1000, budget=256 * mb, shm=str(tmp_path / "none")) == 64  # no such folder: the budget alone
+    assert slot_count(5 * mb, 1000, budget=100 * mb, shm=str(tmp_path / "none")) == 20
+    assert slot_count(5 * mb, 12, budget=256 * mb, shm=str(tmp_path / "none")) == 12
+    assert slot_count(100 * mb, 1000, budget=256 * mb, shm=str(tmp_path / "none")) == 3
+    assert slot_count(1, 1000, budget=0, shm=str(tmp_path)) == 3  # a folder that exists: its free space counts too
+    cap = load_capture(scene)
+    with ProcessFrames(cap, 0, 12) as frames:
+        assert frames.slots == 12  # a small frame: the whole stretch fits
+        assert [b.index for b in frames] == list(range(12))
+    with ProcessFrames(cap, 0, 12, slots=3) as frames:
+        assert frames.slots == 3 and [b.index for b in frames] == list(range(12))

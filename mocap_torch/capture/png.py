@@ -16,6 +16,11 @@ from PIL import Image
 
 from ..errors import CaptureError
 
+try:  # libspng: 8-bit grey and RGB files decoded in half Pillow's time, the same pixels (tests/test_capture.py)
+    import pyspng
+except ImportError:  # no wheel for this platform: Pillow decodes every file
+    pyspng = None
+
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
 
@@ -62,8 +67,24 @@ def _png_size(path: Path, what: str) -> tuple[int, int]:
 
 
 def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "calibration.toml says") -> np.ndarray:
-    """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked."""
+    """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked.
+
+    8-bit greyscale and RGB files (what cameras and our writer make) are decoded by
+    libspng (``pyspng``) where it is installed: a 640x480 RGB frame took 6.2 ms
+    against Pillow's 12.2 here, and decoding four of them was slower than tracking
+    the frame. Every other kind goes to Pillow, as before.
+    """
     try:
+        if pyspng is not None:
+            with open(path, "rb") as f:
+                data = f.read()
+            # IHDR's bit depth and colour type (0: grey, 2: RGB); whatever else (16-bit, palette, alpha) Pillow reads
+            if len(data) > 26 and data[24] == 8 and data[25] in (0, 2):
+                arr = pyspng.load(data, "L" if data[25] == 0 else "RGB")
+                h, w = arr.shape[:2]
+                if (w, h) != tuple(expect):
+                    raise CaptureError(path, f"{what} is {w}x{h} but {says} {expect[0]}x{expect[1]}")
+                return arr
         with Image.open(path) as im:
             im.load()
             mode = im.mode
@@ -77,7 +98,9 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
                 arr = np.asarray(im.convert("RGB"))
     except FileNotFoundError:
         raise CaptureError(path, f"missing {what}") from None
-    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...
+    except CaptureError:
+        raise
+    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError
         raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
     if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
         arr = arr.copy()

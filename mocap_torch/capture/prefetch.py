@@ -11,8 +11,8 @@ has a GIL of its own.
 :func:`process_frames` yields the same :class:`~.reader.FrameBatch` stream as
 ``Capture.frames``: the child opens the capture (already checked by the
 caller), streams it with its decoding threads and copies each frame into one
-of a few shared-memory slots (8-bit, a quarter of the bytes), which the caller
-converts to float32 and gives back. Errors in the child come back as the same
+of its shared-memory slots (8-bit, a quarter of the bytes; up to 64 frames
+ahead, :func:`slot_count`), which the caller converts to float32 and gives back. Errors in the child come back as the same
 exception (a :class:`~mocap_torch.errors.CaptureError` stays one); a child
 that dies is reported, never waited for forever.
 """
@@ -31,9 +31,25 @@ import torch
 from ..errors import CaptureError
 from .reader import Capture, FrameBatch
 
-__all__ = ["process_frames", "ProcessFrames", "can_spawn"]
+__all__ = ["process_frames", "ProcessFrames", "can_spawn", "slot_count"]
 
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
+SLOT_BUDGET = 256 * 2**20  # bytes of shared memory the slots may take (and at most half of what /dev/shm has free)
+MAX_SLOTS = 64
+
+
+def slot_count(slot_bytes: int, frames: int, budget: int = SLOT_BUDGET, shm: str = "/dev/shm") -> int:
+    """How many frames the child may decode ahead: as many slots of ``slot_bytes`` as ``budget`` holds (and half
+    the free space of ``shm`` where it exists: a container's is often 64 MB), at most :data:`MAX_SLOTS` and
+    ``frames``, at least 3. While the tracker is busy elsewhere (its start, the calibration check, the shape fit,
+    the pass back to the first frame) the child decodes into them; with 3 slots it waited, and the tracker then
+    waited for the frames it would have decoded (decoding four 640x480 PNGs took longer than tracking them)."""
+    try:
+        st = os.statvfs(shm)
+        budget = min(budget, st.f_bavail * st.f_frsize // 2)
+    except (OSError, AttributeError):
+        pass
+    return int(max(3, min(MAX_SLOTS, frames, budget // max(int(slot_bytes), 1))))
 
 
 def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
@@ -102,7 +118,7 @@ class ProcessFrames:
     stretch (the rest of one left unread is skipped), and the child ends after the last.
     """
 
-    def __init__(self, capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1,
+    def __init__(self, capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int | None = None, reduce: int = 1,
                  ranges=None):  # fmt: skip
         self.capture = capture
         if ranges is None:
@@ -119,6 +135,10 @@ class ProcessFrames:
         # 8-bit: a quarter of the bytes; image files decoded at 1/k come as float32 block means (as many bytes as
         # the full-size 8-bit frame), whose 8-bit rounding moved the accuracy suite's errors
         self._float = reduce > 1 and capture.source != "videos"
+        if slots is None:  # by memory (see slot_count): 4 bytes a value as float32, 1 as 8-bit; the masks float32
+            slot_bytes = V * h * w * (3 * (4 if self._float else 1) + (4 if want_masks else 0))
+            slots = slot_count(slot_bytes, sum(max(b - a, 0) for a, b in ranges))
+        self.slots = int(slots)
         self.images = torch.empty((slots, V, 3, h, w), dtype=torch.float32 if self._float else torch.uint8).share_memory_()
         self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
         self.free, self.ready = ctx.Queue(), ctx.Queue()
@@ -200,7 +220,7 @@ class ProcessFrames:
 
 
 def process_frames(
-    capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int = 3, reduce: int = 1
+    capture: Capture, start: int = 0, stop: int | None = None, masks: bool = True, slots: int | None = None, reduce: int = 1
 ) -> Iterator[FrameBatch]:
     """``capture.frames(start, stop, masks=masks, reduce=reduce)`` (CPU float32 frames), decoded in a child process.
 
