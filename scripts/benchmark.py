@@ -233,7 +233,7 @@ def bench_tracking(args) -> list[dict]:
                 )
                 print(
                     "      a 1-frame command: " + ", ".join(f"{r['wall_1frame_s']:.1f}" for r in runs) + " s, of which its frame "
-                    "(run.json elapsed_s: the search and torch.compile's warm-up from the cache): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
+                    "(run.json elapsed_s: the search, and torch.compile's warm-up from the cache where a graph is compiled): " + ", ".join(f"{r['first_frame_s']:.1f}" for r in runs) + " s",
                     flush=True,
                 )
                 print("      overlays (a PNG every 50 frames): " + ", ".join(f"{r['overlays_ms_per_frame']:.1f}" for r in runs) + " ms a frame on average", flush=True)
@@ -284,7 +284,7 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
     50 frames, plots, the body-shape fit), with the inductor cache warm (a
     first run warms it and is not counted). ``body_shape_s`` is run.json's
     time of the shape fit, which a 1-frame run does not do; it holds the
-    tracking of the capture's first 2 s and torch.compile's warm-up, so it is
+    tracking of the capture's first 2 s (and torch.compile's warm-up where a graph is compiled), so it is
     stated beside the figure, not taken out of it.
     """
     base = [

@@ -721,3 +721,8 @@ def test_png_decoders_agree(tmp_path, monkeypatch, mode):
     path.write_bytes(data[: len(data) // 2] + data[-12:])  # the IEND kept, the image data cut
     with pytest.raises(CaptureError, match="cannot read the image"):
         png._read_image(path, (40, 30), "image")
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 0xFF  # one byte inside the image data: libspng alone may decode it to other pixels
+    path.write_bytes(bytes(flipped))
+    with pytest.raises(CaptureError, match="cannot read the image"):
+        png._read_image(path, (40, 30), "image")

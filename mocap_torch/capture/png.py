@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,24 @@ def _png_size(path: Path, what: str) -> tuple[int, int]:
     return _png_header(path, None, what)
 
 
+def _damaged_chunk(data: bytes) -> str | None:
+    """The first chunk of a PNG whose CRC does not match (or that runs past the file's end), None if every chunk
+    up to IEND is whole. libspng does not check the image data as Pillow does (a flipped byte inside it can
+    decode to wrong pixels): checked here first, 0.2 ms for a 600 kB frame."""
+    mv, i, n = memoryview(data), 8, len(data)
+    while i + 12 <= n:
+        length = struct.unpack_from(">I", data, i)[0]
+        kind = bytes(mv[i + 4 : i + 8])
+        if i + 12 + length > n:
+            return f"{kind.decode('latin-1')} runs past the end"
+        if zlib.crc32(mv[i + 4 : i + 8 + length]) != struct.unpack_from(">I", data, i + 8 + length)[0]:
+            return f"{kind.decode('latin-1')} fails its CRC"
+        if kind == b"IEND":
+            return None
+        i += 12 + length
+    return "no IEND chunk"
+
+
 def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "calibration.toml says") -> np.ndarray:
     """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked.
 
@@ -80,6 +99,9 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
                 data = f.read()
             # IHDR's bit depth and colour type (0: grey, 2: RGB); whatever else (16-bit, palette, alpha) Pillow reads
             if len(data) > 26 and data[24] == 8 and data[25] in (0, 2):
+                damaged = _damaged_chunk(data)
+                if damaged is not None:
+                    raise CaptureError(path, f"cannot read the {what} (damaged PNG: {damaged})")
                 arr = pyspng.load(data, "L" if data[25] == 0 else "RGB")
                 h, w = arr.shape[:2]
                 if (w, h) != tuple(expect):
