@@ -94,34 +94,11 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
     the frame. Every other kind goes to Pillow, as before.
     """
     try:
-        if pyspng is not None:
-            with open(path, "rb") as f:
-                data = f.read()
-            # IHDR's bit depth and colour type (0: grey, 2: RGB); whatever else (16-bit, palette, alpha) Pillow reads
-            if len(data) > 26 and data[24] == 8 and data[25] in (0, 2):
-                damaged = _damaged_chunk(data)
-                if damaged is not None:
-                    raise CaptureError(path, f"cannot read the {what} (damaged PNG: {damaged})")
-                arr = pyspng.load(data, "L" if data[25] == 0 else "RGB")
-                h, w = arr.shape[:2]
-                if (w, h) != tuple(expect):
-                    raise CaptureError(path, f"{what} is {w}x{h} but {says} {expect[0]}x{expect[1]}")
-                return arr
-        with Image.open(path) as im:
-            im.load()
-            mode = im.mode
-            if mode in ("L", "RGB"):
-                arr = np.asarray(im)
-            elif mode.startswith("I;16") or mode == "I":
-                arr = np.asarray(im).astype(np.float32) / 65535.0
-            elif mode in ("1", "LA", "La"):
-                arr = np.asarray(im.convert("L"))
-            else:
-                arr = np.asarray(im.convert("RGB"))
+        arr = _read_spng(path) if pyspng is not None else None
+        if arr is None:
+            arr = _read_pillow(path)
     except FileNotFoundError:
         raise CaptureError(path, f"missing {what}") from None
-    except CaptureError:
-        raise
     except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError
         raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
     if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
@@ -130,6 +107,33 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
     if (w, h) != tuple(expect):
         raise CaptureError(path, f"{what} is {w}x{h} but {says} {expect[0]}x{expect[1]}")
     return arr
+
+
+def _read_spng(path: Path) -> np.ndarray | None:
+    """An 8-bit grey or RGB PNG by libspng, its chunks' CRCs checked first; None for any other kind (Pillow reads it)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    # IHDR's bit depth and colour type (0: grey, 2: RGB); whatever else (16-bit, palette, alpha) Pillow reads
+    if not (len(data) > 26 and data[24] == 8 and data[25] in (0, 2)):
+        return None
+    damaged = _damaged_chunk(data)
+    if damaged is not None:
+        raise ValueError(f"damaged PNG: {damaged}")
+    return pyspng.load(data, "L" if data[25] == 0 else "RGB")
+
+
+def _read_pillow(path: Path) -> np.ndarray:
+    """A PNG by Pillow: grey or RGB uint8, 16-bit as float32 in [0, 1]."""
+    with Image.open(path) as im:
+        im.load()
+        mode = im.mode
+        if mode in ("L", "RGB"):
+            return np.asarray(im)
+        if mode.startswith("I;16") or mode == "I":
+            return np.asarray(im).astype(np.float32) / 65535.0
+        if mode in ("1", "LA", "La"):
+            return np.asarray(im.convert("L"))
+        return np.asarray(im.convert("RGB"))
 
 
 def _shrink(arr: np.ndarray, crop: tuple[int, int], reduce: int = 1, mask: bool = False) -> np.ndarray:
