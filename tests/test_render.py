@@ -123,6 +123,27 @@ def test_behind_camera_is_invalid():
     assert sp.area[0, 0].sum() == 0
 
 
+def test_overlay_mask_is_the_hard_silhouette(scene):
+    """The overlay's model mask (each part tested in its box only, all boxes in one batch) is
+    ``hard_silhouette``'s to the pixel: bodies in the room, one partly out of the image, one behind a camera."""
+    from mocap_torch.render.draw import _model_mask
+
+    body, cams, q = scene
+    q = torch.cat([q, q[:1], q[:1]])
+    q[3, :2] = torch.tensor([0.2, 0.3])  # at the room's corner: partly outside some views
+    q[4, :2] = torch.tensor([-5.0, -5.0])  # behind camera 1
+    g = torch.Generator().manual_seed(0)
+    limbs = torch.rand(q.shape[0], body.D - 6, generator=g, dtype=q.dtype)
+    q[:, 6:] = body.lower[6:] + limbs * (body.upper[6:] - body.lower[6:])
+    for i in range(q.shape[0]):
+        k = body(q[i : i + 1])
+        pr = project_parts(k.axes, k.radii, cams)
+        ref = hard_silhouette(pr, 120, 160)[0].numpy()
+        mask = _model_mask(pr, 4, 120, 160)
+        assert (mask == ref).all()
+        assert i == 4 or ref.sum() > 50
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_matches_cpu(scene):
     body, cams, q = scene
@@ -132,3 +153,36 @@ def test_cuda_matches_cpu(scene):
     kc = bc(q.cuda())
     sc = soft_silhouette(project_parts(kc.axes, kc.radii, cams.to("cuda")), 60, 80)
     assert torch.allclose(sc.cpu(), s, atol=1e-4)
+
+
+def test_overlay_video_written_by_its_thread(scene, tmp_path):
+    """``overlay.mp4`` drawn and encoded on a thread of its own: every frame queued is in the file, in
+    order; an error there reaches the caller and leaves no file; an aborted one leaves none either."""
+    import av
+
+    from mocap_torch.outputs import VideoWriter
+
+    body, cams, q = scene
+    images = torch.rand(4, 3, 120, 160)
+    w = VideoWriter(tmp_path / "overlay.mp4", 30.0, scale=1.0, queue=2)
+    for i in range(12):  # more than the queue holds: add() waits for the thread
+        w.add(images * (i / 12.0), cams, body, q[0])
+    w.close()
+    with av.open(str(tmp_path / "overlay.mp4")) as v:
+        means = [f.to_ndarray(format="gray").mean() for f in v.decode(video=0)]
+    assert len(means) == 12 and all(b > a for a, b in zip(means, means[1:]))  # each frame brighter: in order
+
+    bad = VideoWriter(tmp_path / "bad.mp4", 30.0, scale=1.0)
+    bad.add(images, cams, body, q[0])
+    bad.add(torch.rand(4, 3, 120), cams, body, q[0])  # not (V, C, H, W): fails on the thread
+    with pytest.raises(RuntimeError, match="overlay video"):
+        for _ in range(50):  # raised by a later add() or by close()
+            bad.add(images, cams, body, q[0])
+        bad.close()
+    assert not [p for p in tmp_path.iterdir() if "bad" in p.name]  # nor its hidden temporary file
+
+    dropped = VideoWriter(tmp_path / "dropped.mp4", 30.0, scale=1.0)
+    for _ in range(3):
+        dropped.add(images, cams, body, q[0])
+    dropped.abort()
+    assert not [p for p in tmp_path.iterdir() if "dropped" in p.name] and not dropped._thread.is_alive()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import queue as _queue
+import threading
 from fractions import Fraction
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import torch.nn.functional as F
 from PIL import Image
 
 from ..capture._io import atomic_path, atomic_write
-from ..render.draw import draw_model, mosaic
+from ..render.draw import draw_model, draw_parts, model_geometry, mosaic
 
 __all__ = ["write_overlay", "VideoWriter"]
 
@@ -35,25 +37,73 @@ class VideoWriter:
     The model is drawn at the video's size, not the images' (the images are
     shrunk first), and x264 encodes with ``preset`` ("veryfast": a quarter of
     the default's time, for files about as small at this content), so that
-    the video costs a small part of a run. Written under a temporary name
-    (``capture._io.atomic_path``) and renamed to its path when closed; dropped
-    by :meth:`abort`.
+    the video costs a small part of a run. :meth:`add` takes the model's
+    geometry on the caller's thread (the body model is the tracker's) and
+    leaves the shrinking, drawing and encoding to a thread of its own, up to
+    ``queue`` frames behind (each holds its images): they overlap with the
+    tracking of the next frames.
+    Written under a temporary name (``capture._io.atomic_path``) and renamed to
+    its path when closed; dropped by :meth:`abort`. An error of the thread is
+    raised by the next :meth:`add` or by :meth:`close`, the video dropped.
     """
 
-    def __init__(self, path: Path, fps: float, scale: float = 0.5, preset: str = "veryfast"):
+    def __init__(self, path: Path, fps: float, scale: float = 0.5, preset: str = "veryfast", queue: int = 4):
         self.path, self.fps, self.scale, self.preset = path, fps, scale, preset
         self._atomic = atomic_path(path)
         self.tmp = self._atomic.__enter__()
         self.container = None
         self.stream = None
         self._done = False
+        self._queue: _queue.Queue = _queue.Queue(maxsize=max(1, int(queue)))
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="mocap-overlay-video", daemon=True)
+        self._thread.start()
 
     def add(self, images, cameras, body, pose) -> None:
+        """Queue frame ``images (V, C, H, W)`` with the model at ``pose`` (the caller must not change
+        ``images`` afterwards)."""
+        self._raise()
+        if self._done:
+            raise RuntimeError("overlay video: already closed or dropped")
+        item = (images, cameras, *model_geometry(body, pose))
+        while True:  # bounded: a stalled encoder holds the tracker back rather than the memory growing
+            try:
+                self._queue.put(item, timeout=0.5)
+                return
+            except _queue.Full:
+                self._raise()
+                if not self._thread.is_alive():
+                    raise RuntimeError("overlay video: its writing thread ended") from None
+
+    def _raise(self) -> None:
+        """The thread's error, raised here; the video, which cannot be finished, dropped first."""
+        if self._error is not None:
+            err, self._error = self._error, None
+            self.abort()
+            raise RuntimeError(f"overlay video: {err}") from err
+
+    def _work(self) -> None:
+        try:
+            while True:
+                item = self._queue.get()
+                if item is None or self._stop.is_set():
+                    return
+                self._encode(*item)
+        except BaseException as e:  # raised on the caller's thread by add() or close()
+            self._error = e
+            while True:  # never leave add() blocked on a full queue
+                try:
+                    self._queue.get_nowait()
+                except _queue.Empty:
+                    return
+
+    def _encode(self, images, cameras, axes, radii, joints) -> None:
         if self.scale == 1.0:
             imgs, cams = images, cameras
         else:
             imgs, cams = F.interpolate(images.float(), scale_factor=self.scale, mode="area"), cameras.scaled(self.scale)
-        frame = mosaic(draw_model(imgs, cams, body, pose))
+        frame = mosaic(draw_parts(imgs, cams, axes, radii, joints))
         if self.container is None:
             self.container = av.open(str(self.tmp), mode="w", format="mp4")
             self.stream = self.container.add_stream("libx264", rate=Fraction(self.fps).limit_denominator(1000))
@@ -64,9 +114,25 @@ class VideoWriter:
         for packet in self.stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
             self.container.mux(packet)
 
+    def _join(self) -> None:
+        """The thread ended: every queued frame encoded (or dropped after :meth:`abort`'s stop)."""
+        while self._thread.is_alive():
+            try:
+                self._queue.put(None, timeout=0.5)
+                break
+            except _queue.Full:
+                continue
+        self._thread.join()
+
     def close(self) -> None:
         if self._done:
             return
+        try:
+            self._join()
+            self._raise()
+        except BaseException:
+            self.abort()
+            raise
         if self.container is None:  # no frame: no video
             self.abort()
             return
@@ -86,6 +152,8 @@ class VideoWriter:
         if self._done:
             return
         self._done = True
+        self._stop.set()
+        self._join()
         if self.container is not None:
             try:
                 self.container.close()

@@ -10,7 +10,7 @@ import torch
 from ..cameras import Cameras
 from .raster import pixel_grid, project_parts
 
-__all__ = ["draw_model", "mosaic"]
+__all__ = ["draw_model", "draw_parts", "model_geometry", "mosaic"]
 
 
 def _dots(img: np.ndarray, uv: np.ndarray, colour, r: int = 2) -> None:
@@ -25,30 +25,38 @@ def _dots(img: np.ndarray, uv: np.ndarray, colour, r: int = 2) -> None:
 
 
 def _model_mask(proj, V: int, H: int, W: int) -> np.ndarray:
-    """``(V, H, W)`` bool: the pixels inside a part (as :func:`.raster.hard_silhouette`), each part
-    rendered only within its box (a capsule lies within its axis' box grown by its larger radius)."""
+    """``(V, H, W)`` bool: the pixels inside a part, as :func:`.raster.hard_silhouette` gives them
+    (the same arithmetic on the same pixel centres), each part tested only within its box (a
+    capsule lies within its axis' box grown by its larger radius). The boxes of every view and part
+    are tested in one batch, each padded to the largest."""
     out = np.zeros((V, H, W), dtype=bool)
     ends, radii, valid = proj.ends[0], proj.radii[0], proj.valid[0]  # (V, L, 2, 2), (V, L, 2), (V, L)
     r = radii.amax(-1, keepdim=True)  # (V, L, 1)
-    lo, hi = (ends.amin(-2) - r).tolist(), (ends.amax(-2) + r).tolist()
-    valid = valid.tolist()
-    a, b = ends[..., 0, :], ends[..., 1, :]  # (V, L, 2)
-    for v in range(V):
-        for part in range(len(valid[v])):
-            (x0, y0), (x1, y1) = lo[v][part], hi[v][part]
-            if not valid[v][part] or not all(math.isfinite(x) for x in (x0, y0, x1, y1)):
-                continue
-            u0, v0 = max(0, math.floor(x0)), max(0, math.floor(y0))
-            u1, v1 = min(W, math.ceil(x1) + 1), min(H, math.ceil(y1) + 1)
-            if u1 <= u0 or v1 <= v0:
-                continue
-            grid = pixel_grid(v1 - v0, u1 - u0, dtype=ends.dtype, device=ends.device)
-            pa = a[v, part] - torch.tensor([u0, v0], dtype=ends.dtype, device=ends.device)
-            ab = b[v, part] - a[v, part]  # the distance of signed_distance, for one part
-            t = (((grid - pa) * ab).sum(-1) / (ab * ab).sum().clamp_min(1e-9)).clamp(0.0, 1.0)
-            d = (grid - (pa + t[..., None] * ab)).norm(dim=-1)
-            r0, r1 = radii[v, part, 0], radii[v, part, 1]
-            out[v, v0:v1, u0:u1] |= (d - (r0 + t * (r1 - r0)) <= 0).cpu().numpy()
+    lo, hi = ends.amin(-2) - r, ends.amax(-2) + r  # (V, L, 2) as (u, v)
+    ok = valid & torch.isfinite(lo).all(-1) & torch.isfinite(hi).all(-1)
+    lo = torch.where(ok[..., None], lo, torch.zeros_like(lo))
+    hi = torch.where(ok[..., None], hi, torch.zeros_like(hi))
+    size = torch.tensor([W, H], dtype=torch.long, device=lo.device)
+    b0 = lo.floor().long().clamp_min(0)  # the box's first pixel (u0, v0)
+    b1 = torch.minimum(hi.ceil().long() + 1, size)  # one past its last (u1, v1)
+    span = (b1 - b0).clamp_min(0)
+    ok = ok & (span > 0).all(-1)
+    if not bool(ok.any()):
+        return out
+    mw, mh = (int(x) for x in span[ok].amax(0).tolist())
+    grid = pixel_grid(mh, mw, dtype=ends.dtype, device=ends.device)  # (mh, mw, 2)
+    idx = ok.nonzero().tolist()  # the (view, part) pairs to test
+    vi, li = ok.nonzero(as_tuple=True)
+    pix = grid + b0[vi, li].to(ends.dtype)[:, None, None, :]  # (N, mh, mw, 2): the pixel centres of each box
+    a, b = ends[vi, li, 0][:, None, None, :], ends[vi, li, 1][:, None, None, :]
+    ab = b - a
+    s = (((pix - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-9)).clamp(0.0, 1.0)
+    d = (pix - (a + s[..., None] * ab)).norm(dim=-1)
+    r0, r1 = radii[vi, li, 0][:, None, None], radii[vi, li, 1][:, None, None]
+    inside = (d - (r0 + s * (r1 - r0)) <= 0).cpu().numpy()  # (N, mh, mw)
+    for k, (v, part) in enumerate(idx):
+        (u0, v0), (w, h) = b0[v, part].tolist(), span[v, part].tolist()
+        out[v, v0 : v0 + h, u0 : u0 + w] |= inside[k, :h, :w]
     return out
 
 
@@ -72,15 +80,38 @@ def draw_model(
     Returns:
         ``(V, H, W, 3)`` uint8.
     """
+    return draw_parts(images, cameras, *model_geometry(body, pose), truth=truth, colour=colour, fill=fill)
+
+
+@torch.no_grad()
+def model_geometry(body, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What :func:`draw_parts` draws of the model at ``pose (D,)``: its part axes ``(1, L, 2, 3)``,
+    radii ``(L, 2)`` and joints ``(J, 3)``, in the world."""
+    kin = body(pose.reshape(1, -1).to(body.dtype).to(body.device))
+    return kin.axes, kin.radii, kin.joints[0]
+
+
+@torch.no_grad()
+def draw_parts(
+    images: torch.Tensor,
+    cameras: Cameras,
+    axes: torch.Tensor,
+    radii: torch.Tensor,
+    joints: torch.Tensor,
+    truth: np.ndarray | None = None,
+    colour=(40, 255, 40),
+    fill: float = 0.25,
+) -> np.ndarray:
+    """:func:`draw_model` from the model's geometry (:func:`model_geometry`): needs no body model, so
+    that another thread can draw while the body tracks the next frame."""
     V, C, H, W = images.shape
     img = images.detach().float().cpu()
     if C == 1:
         img = img.expand(V, 3, H, W)
-    out = (img.permute(0, 2, 3, 1) * 255.0).clamp_(0, 255).to(torch.uint8).numpy()
-    q = pose.reshape(1, -1).to(body.dtype).to(body.device)
-    kin = body(q)
-    cams = cameras.to(device=body.device, dtype=body.dtype)
-    silm = _model_mask(project_parts(kin.axes, kin.radii, cams), V, H, W)
+    # as bytes, then laid out (V, H, W, 3) in memory: the tint and mosaic's copies then read rows, not strides
+    out = (img * 255.0).clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1).contiguous().numpy()
+    cams = cameras.to(device=axes.device, dtype=axes.dtype)
+    silm = _model_mask(project_parts(axes, radii, cams), V, H, W)
     col = np.array(colour, dtype=np.float32)
     for v in range(V):
         rows, cols = np.nonzero(silm[v].any(1))[0], np.nonzero(silm[v].any(0))[0]
@@ -105,7 +136,7 @@ def draw_model(
         o[m] = (1 - fill) * o[m] + fill * col
         o[m & ~inner] = col
         out[v, r0:r1, c0:c1] = o.clip(0, 255).astype(np.uint8)
-    uv, z = cams.project(kin.joints[0])
+    uv, z = cams.project(joints)
     uv = uv.cpu().numpy()
     for v in range(V):
         _dots(out[v], uv[:, v], (255, 255, 0))
