@@ -293,6 +293,8 @@ def _observe_rig(images: torch.Tensor, masks, background, s: ObserveSettings, si
 
     for (w, h), idx in groups.items():
         (pw, ph), _ = processing_size(w, h, scale)
+        if idx == list(range(idx[0], idx[-1] + 1)):  # cameras next to each other: views, not copies (read only)
+            idx = slice(idx[0], idx[-1] + 1)
         o = _observe(
             images[idx, :, :h, :w], part(masks, w, h, pw, ph, idx), part(background, w, h, pw, ph, idx), one,
             part(person, w, h, pw, ph, idx), None if person_found is None else person_found[idx],
