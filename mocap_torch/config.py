@@ -21,6 +21,7 @@ naming the key and, for a choice, the allowed values.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -93,6 +94,7 @@ class BodyConfig:
     height: Optional[float] = None  # None: scene.toml's subject height, else the reference 1.75 m
     shape: str = "auto"  # auto: fitted to the first seconds (>= 2 cameras seeing the subject) | none: the table scaled by height | a body_shape.json
     shape_seconds: float = 2.0  # auto: the first seconds tracked to fit it
+    shape_rate: float = 30.0  # the start pass (auto, or a file with filter.start=backward) tracks at most this many frames a second: every k-th frame of a faster capture; 0: every frame
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
     shape_spread: float = 0.2  # auto: each fitted factor within 1 +- this of the table's
     shape_groups: list = field(default_factory=lambda: ["thigh+shin"])  # auto: the segments fitted, e.g. [thigh+shin,trunk]: one factor per group, shared by its "+"-joined segments
@@ -212,6 +214,9 @@ def settings(cfg) -> TrackSettings:
         _build("", check_positive, value=body["height"], what="body.height")
     _build("body.", check_positive, value=body["shape_seconds"], what="shape_seconds")
     _build("body.", check_positive, value=body["shape_frames"], what="shape_frames", integer=True)
+    rate = body.get("shape_rate", 30.0)
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (rate >= 0 and math.isfinite(rate)):
+        raise ConfigError(f"body.shape_rate: must be 0 (every frame) or a rate in frames a second, got {rate!r}")
     _build("", shape_groups, groups=body.get("shape_groups", ["thigh+shin"]))
     if not 0 < float(body.get("shape_spread", 0.2)) < 1:
         raise ConfigError(f"body.shape_spread: must be between 0 and 1 (each factor within 1 +- it), got {body.get('shape_spread')!r}")

@@ -25,6 +25,7 @@ import dataclasses
 import itertools
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -239,6 +240,13 @@ def _shape_seconds(cfg, capture, start: int, stop: int) -> int:
     return max(1, min(stop - start, round(float(cfg.body.shape_seconds) * capture.fps)))
 
 
+def _shape_stride(cfg, capture) -> int:
+    """The start pass tracks every k-th frame: the smallest k that brings ``capture.fps`` to at most
+    ``body.shape_rate`` (1 for a capture at or below it, or a rate of 0)."""
+    rate = float(getattr(cfg.body, "shape_rate", 0.0) or 0.0)
+    return max(1, math.ceil(capture.fps / rate - 1e-6)) if rate > 0 else 1
+
+
 def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
     """How many of the first frames :func:`_body_shape` tracks: 0 where it tracks none (``body.shape=none``,
     too few frames to fit, a body file without ``filter.start=backward``)."""
@@ -246,9 +254,10 @@ def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
     if b.shape == "none":
         return 0
     n = _shape_seconds(cfg, capture, start, stop)
+    tracked = len(range(0, n, _shape_stride(cfg, capture)))
     if b.shape != "auto":
-        return n if n >= 2 and s.filter.start == "backward" else 0
-    return n if n >= 3 else 0
+        return n if tracked >= 2 and s.filter.start == "backward" else 0
+    return n if tracked >= 3 else 0
 
 
 def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path, reduce: int = 1, batches=None) -> dict | None:
@@ -263,8 +272,9 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         return None
     t0 = time.perf_counter()
     n = _shape_seconds(cfg, capture, start, stop)
+    stride = _shape_stride(cfg, capture)
     if batches is None:
-        batches = capture.frames(start=start, stop=start + n, device=device, masks=True, reduce=reduce)
+        batches = capture.frames(start=start, stop=start + n, step=stride, device=device, masks=True, reduce=reduce)
     if b.shape != "auto":
         try:
             tracker.body.set_shape(read_shape(os.path.expanduser(str(b.shape)), tracker.body))
@@ -272,11 +282,12 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             raise ConfigError(f"body.shape={b.shape}: {e}") from None
         log.info("body shape: read from %s", b.shape)
         # filter.start=backward as with auto: the first seconds tracked there and back, without the fit
-        back = n >= 2 and tracker.start_pass(batches)
+        back = len(range(0, n, stride)) >= 2 and tracker.start_pass(batches, stride)
         return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths(),
-                "start_pass": bool(back), "seconds": time.perf_counter() - t0}  # fmt: skip
-    if n < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
-        log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", n, "" if n == 1 else "s")
+                "start_pass": bool(back), "stride": stride, "seconds": time.perf_counter() - t0}  # fmt: skip
+    tracked = len(range(0, n, stride))
+    if tracked < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
+        log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", tracked, "" if tracked == 1 else "s")
         return {"fitted": False, "seconds": 0.0}
     # the body's size: a height the user gave is kept; scene.toml's is checked against the silhouettes; none known, measured
     height = "keep" if b.height is not None else ("check" if capture.scene.subject_height is not None else "measure")
@@ -285,7 +296,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
     fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames),
-                                  spread=float(b.shape_spread), height=height, groups=groups)
+                                  spread=float(b.shape_spread), height=height, groups=groups, stride=stride)
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)
@@ -298,8 +309,9 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             "the body is scaled by %.3f (set body.height to keep a height)", h["measured_m"], said, h["given_m"], h["scaled"])  # fmt: skip
     record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h)
     lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
-    log.info("body shape: fitted on %d frames of the first %d in %.1f s (body_shape.json): %s m", len(fit.frames), n, seconds, lengths)
-    return {"fitted": True, **record}
+    every = "" if stride == 1 else f" (every {stride}th tracked: body.shape_rate={float(b.shape_rate):g})"
+    log.info("body shape: fitted on %d frames of the first %d%s in %.1f s (body_shape.json): %s m", len(fit.frames), n, every, seconds, lengths)
+    return {"fitted": True, "stride": stride, **record}
 
 
 def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard: SignalGuard, decode: str, reduce: int = 1) -> dict:
@@ -329,7 +341,9 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     window = _shape_window(cfg, s, capture, start, stop)
     decoder = None
     if decode == "process" and stop - start > 1:
-        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=([(start + 1, start + window)] if window else []) + [(start + 1, stop)])
+        stride = _shape_stride(cfg, capture)
+        first = [(start + stride, start + window, stride)] if window else []  # the start pass's frames but its first
+        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=first + [(start + 1, stop)])
     try:
         # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
         calib_check = None

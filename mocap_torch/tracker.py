@@ -20,6 +20,7 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from collections import Counter
@@ -221,7 +222,7 @@ class Tracker:
         self._last_joints = None
         self.frames = 0
 
-    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", **fit) -> ShapeFit | None:
+    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", stride: int = 1, **fit) -> ShapeFit | None:
         """The subject's proportions from the first frames: tracks ``batches`` (frame batches of the
         capture's start), fits the body's shape to ``frames`` of them spread over it, takes it, and resets.
 
@@ -241,45 +242,58 @@ class Tracker:
         particles are then tracked back through those batches, from the last to the first,
         and the next :meth:`step` (the first batch again) starts from the estimate at the
         first instead of a search.
+
+        ``stride``: the batches are every ``stride``-th frame of the capture (``body.shape_rate``):
+        the filter steps as far as at that rate while it tracks them, there and back.
         """
         seen, every, indices = [], [], []
         backward = self.filter.settings.start == "backward"
-        for b in batches:
-            maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
-            res = self.filter.step(maps)
-            if backward:
-                every.append(maps)
-                indices.append(getattr(b, "index", None))
-            if res.seen >= min_cameras and not res.reinitialised:
-                seen.append((maps, res.pose, b.index))
-        if len(seen) < 3:
-            self.reset()
-            return None
-        pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
-        poses = torch.stack([seen[i][1] for i in pick])
-        poses, sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
-        result = fit_shape(self.likelihood, poses, [seen[i][0] for i in pick], self.filter.step_size, **fit)
-        result.height = sized
-        result.frames = tuple(int(seen[i][2]) for i in pick)
-        self.body.set_shape(result.shape)
-        self.reset(self._track_back(every) if backward else None)  # from the pass's last state, in the fitted body
+        unit = self.filter.step_size  # the fit's pose moves: a frame's step at the capture's own rate
+        with self._at_stride(stride):
+            for b in batches:
+                maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
+                res = self.filter.step(maps)
+                if backward:
+                    every.append(maps)
+                    indices.append(getattr(b, "index", None))
+                if res.seen >= min_cameras and not res.reinitialised:
+                    seen.append((maps, res.pose, b.index))
+            if len(seen) < 3:
+                self.reset()
+                return None
+            pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
+            poses = torch.stack([seen[i][1] for i in pick])
+            poses, sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
+            result = fit_shape(self.likelihood, poses, [seen[i][0] for i in pick], unit, **fit)
+            result.height = sized
+            result.frames = tuple(int(seen[i][2]) for i in pick)
+            self.body.set_shape(result.shape)
+            start = self._track_back(every) if backward else None  # from the pass's last state, in the fitted body
+        self.reset(start)
         self._keep(indices, every)
         return result
 
-    def start_pass(self, batches) -> bool:
+    def _at_stride(self, stride: int):
+        """The filter at the rate of every ``stride``-th frame (:meth:`~mocap_torch.filter.FactoredFilter.at_rate`), for a start pass."""
+        if int(stride) < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        return self.filter.at_rate(self.filter.fps / int(stride)) if int(stride) > 1 else contextlib.nullcontext()
+
+    def start_pass(self, batches, stride: int = 1) -> bool:
         """The filter's ``start="backward"`` for a body whose shape is known (``body.shape=FILE``): tracks
         ``batches`` (the capture's first frames) forwards and back to the first, as :meth:`calibrate_shape`
         does without the fit, so that the next :meth:`step` (the first batch again) starts from the
         estimate there instead of a search. Returns whether it did (False: ``start="search"``, or fewer
-        than two batches; the next step searches)."""
+        than two batches; the next step searches). ``stride``: as :meth:`calibrate_shape`'s."""
         if self.filter.settings.start != "backward":
             return False
         every, indices = [], []
-        for b in batches:
-            every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
-            indices.append(getattr(b, "index", None))
-            self.filter.step(every[-1])
-        start = self._track_back(every)
+        with self._at_stride(stride):
+            for b in batches:
+                every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
+                indices.append(getattr(b, "index", None))
+                self.filter.step(every[-1])
+            start = self._track_back(every)
         self.reset(start)
         self._keep(indices, every)
         return start is not None

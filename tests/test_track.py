@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from mocap_torch.capture import read_trc
 from mocap_torch.config import ConfigError, register
 from mocap_torch.paths import config_dir
 from mocap_torch.synth import cached_scene
-from mocap_torch.track import run
+from mocap_torch.track import _shape_stride, run
 
 FRAMES = 45
 
@@ -106,6 +107,8 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("body.shape_groups=[thigh+-shin]", "shape_groups"),
         ("body.shape_groups=[thigh,wing]", "wing not a segment"),
         ("filter.ensemble=0", "filter.ensemble"),
+        ("body.shape_rate=-30", "shape_rate"),
+        ("body.shape_rate=nan", "shape_rate"),
     ]:
         with pytest.raises(ConfigError, match=words):
             run(_cfg(f"capture.path={scene}", override), tmp_path / "x")
@@ -399,3 +402,40 @@ def test_a_shape_from_file_starts_as_a_fitted_one(scene, tmp_path, start):
     assert record["file"] == str(shape) and not record["fitted"] and tracker.body.shape["thigh"] == pytest.approx(1.04)
     assert record["start_pass"] == (start == "backward") and tracker.frames == 0 and tracker.filter.particles is None
     _starts_near_the_truth(tracker, capture, start)
+
+
+def test_the_start_pass_of_a_fast_capture_tracks_every_kth_frame(scene, tmp_path):
+    """``body.shape_rate``: a capture faster than it has its start pass (the shape fit's tracking there and
+    back) over every k-th frame, the filter stepping as at that rate; the run then tracks every frame.
+    The 30 frames/s test scene with a rate of 15: every second frame, and a rate of 0: all of them."""
+    import torch
+
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+
+    out = tmp_path / "every2"
+    summary = run(_cfg(f"capture.path={scene}", "output.progress=false", "output.overlay_every=0", "body.shape_rate=15"), out)
+    info = json.loads((out / "run.json").read_text())
+    shape = info["body_shape"]
+    assert shape["fitted"] and shape["stride"] == 2 and all(f % 2 == 0 for f in shape["frames"]), shape
+    m = summary["metrics"]["joints_cm"]
+    assert m["Pelvis"]["mean"] < 15 and len((out / "states.csv").read_text().splitlines()) == FRAMES + 1
+    capture = load_capture(scene)
+    for rate, fps, stride in ((30, 60.0, 2), (30, 50.0, 2), (30, 100.0, 4), (30, 30.0, 1), (30, 25.0, 1), (0, 120.0, 1), (15, 30.0, 2)):
+        assert _shape_stride(_cfg(f"capture.path={scene}", f"body.shape_rate={rate}"), SimpleNamespace(fps=fps)) == stride, (rate, fps)
+    cfg = _cfg(f"capture.path={scene}", "likelihood.compile=false")
+    tracker = Tracker.from_config(cfg, capture, background=capture.background())
+    f = tracker.filter
+    fps, step = f.fps, f.step_size.clone()
+    seen = []
+    real_step = f.step
+
+    def spy(maps):
+        seen.append((f.fps, f.step_size.clone()))
+        return real_step(maps)
+
+    f.step = spy
+    fit = tracker.calibrate_shape(capture.frames(start=0, stop=12, step=3, masks=True), stride=3)
+    assert fit is not None and all(i % 3 == 0 for i in fit.frames)
+    assert all(r == fps / 3 and torch.allclose(s, step * 3) for r, s in seen) and len(seen) == 4 + 3  # there and back
+    assert f.fps == fps and torch.equal(f.step_size, step)  # restored for the run

@@ -65,8 +65,8 @@ def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, read
     cap = None
     try:
         cap = Capture(root, validate_images=False)
-        for part, (start, stop) in enumerate(ranges):
-            for batch in cap.frames(start=start, stop=stop, masks=want_masks, dtype=images.dtype, reduce=reduce):
+        for part, (start, stop, step) in enumerate(ranges):
+            for batch in cap.frames(start=start, stop=stop, step=step, masks=want_masks, dtype=images.dtype, reduce=reduce):
                 while True:
                     try:
                         k = free.get(timeout=_POLL_S)
@@ -112,7 +112,7 @@ class ProcessFrames:
     with it and the first frames are ready when asked for. Iterate it once;
     :meth:`close` (or ``with``) ends the child, iterated or not.
 
-    ``ranges`` (``[(start, stop), ...]``, instead of ``start`` and ``stop``): several
+    ``ranges`` (``[(start, stop), ...]`` or ``(start, stop, step)``, instead of ``start`` and ``stop``): several
     stretches of the capture, decoded one after the other by the same child (the
     body-shape pass's first seconds, then the run): each iteration yields the next
     stretch (the rest of one left unread is skipped), and the child ends after the last.
@@ -123,7 +123,9 @@ class ProcessFrames:
         self.capture = capture
         if ranges is None:
             ranges = [(start, stop)]
-        ranges = tuple((int(a), capture.n_frames if b is None else min(int(b), capture.n_frames)) for a, b in ranges)
+        ranges = tuple((int(r[0]), capture.n_frames if r[1] is None else min(int(r[1]), capture.n_frames), int(r[2]) if len(r) > 2 else 1) for r in ranges)
+        if any(step < 1 for *_, step in ranges):
+            raise ValueError(f"ProcessFrames: a range's step must be >= 1, got {ranges}")
         if not ranges:
             raise ValueError("ProcessFrames needs at least one range of frames")
         self._parts, self._next = len(ranges), 0  # stretches in all; the next one to yield
@@ -137,7 +139,7 @@ class ProcessFrames:
         self._float = reduce > 1 and capture.source != "videos"
         if slots is None:  # by memory (see slot_count): 4 bytes a value as float32, 1 as 8-bit; the masks float32
             slot_bytes = V * h * w * (3 * (4 if self._float else 1) + (4 if want_masks else 0))
-            slots = slot_count(slot_bytes, sum(max(b - a, 0) for a, b in ranges))
+            slots = slot_count(slot_bytes, sum(len(range(a, b, k)) for a, b, k in ranges))
         self.slots = int(slots)
         self.images = torch.empty((slots, V, 3, h, w), dtype=torch.float32 if self._float else torch.uint8).share_memory_()
         self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None

@@ -21,6 +21,7 @@ Its settings are a frozen :class:`FilterSettings`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -363,6 +364,19 @@ class FactoredFilter:
         self.start_pose: torch.Tensor | None = None  # a pose that takes the next search's place (forget)
 
     # ------------------------------------------------------------ state
+    @contextlib.contextmanager
+    def at_rate(self, fps: float):
+        """Frames come at ``fps`` for a while (a pass over every k-th frame of the capture): the
+        steps (:meth:`~mocap_torch.body.BodyModel.max_step`) and O's speeds follow it; restored after."""
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps}")
+        kept = self.fps, self.step_size
+        self.fps, self.step_size = float(fps), self.body.max_step(float(fps))
+        try:
+            yield self
+        finally:
+            self.fps, self.step_size = kept
+
     def reset(self, pose: torch.Tensor) -> None:
         """Start from ``pose (D,)``: every particle there, equal weights."""
         self.particles, self.log_w = self._set_at(pose)
