@@ -353,3 +353,19 @@ def test_inductors_isa_check_is_remembered(tmp_path, monkeypatch):
             assert inductor_config.cpp.vec_isa_ok is user
     finally:
         inductor_config.cpp.vec_isa_ok = saved
+
+
+def test_bilinear_reads_shift_each_image_once():
+    """The bilinear lookups' ``image - outside`` is kept on the image for its version: the same values as
+    computing it anew, recomputed after the image changes in place, and never kept for an image with a gradient."""
+    from mocap_torch.scores.kernel import _minus
+
+    img = torch.rand(2, 1, 6, 8)
+    a = _minus(img, 30.0)
+    assert torch.equal(a, img - 30.0) and _minus(img, 30.0) is a
+    assert _minus(img, 0.0) is img
+    assert torch.equal(_minus(img, 5.0), img - 5.0)  # another shift: computed for it
+    img.mul_(2.0)
+    assert torch.equal(_minus(img, 30.0), img - 30.0)
+    g = torch.rand(2, 1, 6, 8, requires_grad=True)
+    assert _minus(g, 1.0).requires_grad and not hasattr(g, "_mocap_minus")

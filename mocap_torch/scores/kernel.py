@@ -85,8 +85,27 @@ def _read(image: torch.Tensor, x: torch.Tensor, y: torch.Tensor, cam: torch.Tens
     gy = 2.0 * y.reshape(V, -1) / max(H - 1, 1) - 1.0
     grid = torch.stack([gx, gy], -1)[:, :, None, :]  # (V, M, 1, 2)
     # grid_sample with align_corners=True maps -1..1 to pixel centres 0..W-1; zeros padding + shift = outside
-    vals = F.grid_sample(image - outside, grid, mode="bilinear", padding_mode="zeros", align_corners=True) + outside
+    vals = F.grid_sample(_minus(image, outside), grid, mode="bilinear", padding_mode="zeros", align_corners=True) + outside
     return vals.reshape(shape)
+
+
+def _minus(image: torch.Tensor, outside: float) -> torch.Tensor:
+    """``image - outside``, once per image: the shape fit reads the same stacked maps some 80 times, and this
+    whole-image subtraction was a quarter of its time. Kept on the image (for its current version) unless it
+    needs a gradient; ``outside`` 0 is the image itself (``x - 0.0`` is ``x``, bit for bit)."""
+    if outside == 0.0:
+        return image
+    if image.requires_grad:
+        return image - outside
+    try:
+        key = (image._version, float(outside), image.dtype, image.device)
+    except RuntimeError:  # an inference-mode tensor has no version counter
+        return image - outside
+    memo = getattr(image, "_mocap_minus", None)
+    if memo is None or memo[0] != key:
+        memo = (key, image - outside)
+        image._mocap_minus = memo
+    return memo[1]
 
 
 def lattice_overlap(
