@@ -309,7 +309,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             "the body is scaled by %.3f (set body.height to keep a height)", h["measured_m"], said, h["given_m"], h["scaled"])  # fmt: skip
     record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h)
     lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
-    every = "" if stride == 1 else f" (every {stride}th tracked: body.shape_rate={float(b.shape_rate):g})"
+    every = "" if stride == 1 else f" (one in {stride} tracked: body.shape_rate={float(b.shape_rate):g})"
     log.info("body shape: fitted on %d frames of the first %d%s in %.1f s (body_shape.json): %s m", len(fit.frames), n, every, seconds, lengths)
     return {"fitted": True, "stride": stride, **record}
 
