@@ -273,6 +273,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     t0 = time.perf_counter()
     n = _shape_seconds(cfg, capture, start, stop)
     stride = _shape_stride(cfg, capture)
+    tracked = len(range(0, n, stride))  # the frames the start pass tracks
     if batches is None:
         batches = capture.frames(start=start, stop=start + n, step=stride, device=device, masks=True, reduce=reduce)
     if b.shape != "auto":
@@ -282,10 +283,9 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             raise ConfigError(f"body.shape={b.shape}: {e}") from None
         log.info("body shape: read from %s", b.shape)
         # filter.start=backward as with auto: the first seconds tracked there and back, without the fit
-        back = len(range(0, n, stride)) >= 2 and tracker.start_pass(batches, stride)
+        back = tracked >= 2 and tracker.start_pass(batches, stride)
         return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths(),
                 "start_pass": bool(back), "stride": stride, "seconds": time.perf_counter() - t0}  # fmt: skip
-    tracked = len(range(0, n, stride))
     if tracked < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
         log.info("body shape: not fitted (%d frame%s tracked; the fit needs 3): the table scaled by the height", tracked, "" if tracked == 1 else "s")
         return {"fitted": False, "seconds": 0.0}

@@ -45,17 +45,17 @@ def _model_mask(proj, V: int, H: int, W: int) -> np.ndarray:
         return out
     mw, mh = (int(x) for x in span[ok].amax(0).tolist())
     grid = pixel_grid(mh, mw, dtype=ends.dtype, device=ends.device)  # (mh, mw, 2)
-    idx = ok.nonzero().tolist()  # the (view, part) pairs to test
-    vi, li = ok.nonzero(as_tuple=True)
-    pix = grid + b0[vi, li].to(ends.dtype)[:, None, None, :]  # (N, mh, mw, 2): the pixel centres of each box
+    vi, li = ok.nonzero(as_tuple=True)  # the (view, part) pairs to test
+    origin = b0[vi, li]  # (N, 2)
+    pix = grid + origin.to(ends.dtype)[:, None, None, :]  # (N, mh, mw, 2): the pixel centres of each box
     a, b = ends[vi, li, 0][:, None, None, :], ends[vi, li, 1][:, None, None, :]
     ab = b - a
     s = (((pix - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-9)).clamp(0.0, 1.0)
     d = (pix - (a + s[..., None] * ab)).norm(dim=-1)
     r0, r1 = radii[vi, li, 0][:, None, None], radii[vi, li, 1][:, None, None]
     inside = (d - (r0 + s * (r1 - r0)) <= 0).cpu().numpy()  # (N, mh, mw)
-    for k, (v, part) in enumerate(idx):
-        (u0, v0), (w, h) = b0[v, part].tolist(), span[v, part].tolist()
+    boxes = zip(vi.tolist(), origin.tolist(), span[vi, li].tolist())  # to Python once, not per part
+    for k, (v, (u0, v0), (w, h)) in enumerate(boxes):
         out[v, v0 : v0 + h, u0 : u0 + w] |= inside[k, :h, :w]
     return out
 
