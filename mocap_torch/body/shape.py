@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from ..capture._io import atomic_write_text
+from ..observe.hull import grid_box, inside_hull
 
 __all__ = ["write_shape", "read_shape", "head_top"]
 
@@ -59,12 +60,10 @@ def head_top(maps, xy, radius: float = 0.6, step: float = 0.02, dz: float = 0.01
     """The height (m above the floor) of the top of the visual hull in a column around ``xy``, or None.
 
     ``maps``: a frame's :class:`~mocap_torch.scores.FrameMaps`; ``xy``: the
-    subject's place on the floor (the estimate's pelvis). A point is in the
-    hull where every camera that sees the subject (its silhouette area above
-    50 px, its weight not 0) and sees the point (in its image, not behind a
-    known obstacle) has it on the silhouette, and at least two do. The result
-    is the highest level of the column (``radius`` around ``xy``, points
-    ``step`` apart across and ``dz`` up) with ``min_points`` hull points, found
+    subject's place on the floor (the estimate's pelvis). The result is the
+    highest level of the column (``radius`` around ``xy``, points ``step``
+    apart across and ``dz`` up) with ``min_points`` points in the visual hull
+    (:func:`~mocap_torch.observe.hull.inside_hull`), found
     on a grid three times coarser first and then finely around its top. A
     standing or walking subject's hull tops out at the head; carved by cameras
     looking down on it, it reached 0-7 cm above the stated heights of the
@@ -77,23 +76,7 @@ def head_top(maps, xy, radius: float = 0.6, step: float = 0.02, dz: float = 0.01
 
 
 def _hull_top(maps, xy, radius, step, dz, z0, z1, min_points):
-    cams, sil = maps.cameras, maps.silhouette[:, 0] > 0.5  # (V, H, W)
-    dt, dev = maps.silhouette.dtype, maps.silhouette.device
-    V, H, W = sil.shape
-    across = torch.arange(-radius, radius + 1e-9, step, dtype=dt, device=dev)
-    zs = torch.arange(z0, z1 + 1e-9, dz, dtype=dt, device=dev)
-    X, Y, Z = torch.meshgrid(across + float(xy[0]), across + float(xy[1]), zs, indexing="ij")
-    uv, depth = cams.project(torch.stack([X, Y, Z], -1).reshape(-1, 3))  # (N, V, 2), (N, V)
-    u, v = uv[..., 0].round().long(), uv[..., 1].round().long()
-    sees = (u >= 0) & (u < W) & (v >= 0) & (v < H) & (depth > 0.05)
-    cam, v, u = torch.arange(V, device=dev)[None], v.clamp(0, H - 1), u.clamp(0, W - 1)
-    if maps.occluder_depth is not None:  # behind a known obstacle the camera cannot tell
-        sees = sees & (depth < maps.occluder_depth[:, 0][cam, v, u])
-    on = sil[cam, v, u] & sees
-    judged = maps.silhouette_area > 50
-    if maps.camera_weight is not None:
-        judged = judged & (maps.camera_weight > 0)
-    inside = (on | ~sees | ~judged[None]).all(1) & ((on & judged[None]).sum(1) >= 2)
-    count = inside.reshape(X.shape).sum((0, 1))  # points per level
+    box = grid_box(maps, xy, radius, step, z0, z1, dz)  # (A, A, L, 3)
+    count = inside_hull(maps, box.reshape(-1, 3)).reshape(box.shape[:3]).sum((0, 1))  # points per level
     levels = torch.nonzero(count >= min_points)
-    return float(zs[levels.max()]) if levels.numel() else None
+    return float(box[0, 0, levels.max(), 2]) if levels.numel() else None
