@@ -180,3 +180,37 @@ def test_cuda_matches_cpu():
     j = m.joints(q)
     mc = load_body("full", device="cuda")
     assert torch.allclose(mc.joints(q.cuda()).cpu(), j, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_legs_name_each_ankle_and_the_joints_that_move_it(name):
+    m = load_body(name)
+    legs = {m.factors[i].name: (m.joint_names[j], [m.dof_names[d] for d in dofs]) for i, (j, dofs) in m.legs().items()}
+    abd = {"paper8": [], "full": ["hip_abd"]}[name]  # the twist does not move a straight leg's ankle; the ankle's own joint neither
+    assert legs == {f"{s}thigh": (f"{s.upper()}Ankle", [f"{s}hip_flex", *(s + a for a in abd), f"{s}knee"]) for s in "lr"}
+
+
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_reach_puts_the_ankle_on_a_reachable_target(name):
+    """Ankle targets of leg poses up to 0.8 rad from a standing start (the knee bent up to 1.6) are
+    reached to within 1 cm, within the joint limits, and the rest of the body is left as it was."""
+    m = load_body(name, height=1.7, dtype=torch.float64)
+    g = torch.Generator().manual_seed(5)
+    start = m.zero_pose(40)
+    start[:, 2] = m.standing_height
+    start[:, 3] = torch.rand(40, generator=g, dtype=start.dtype) * 6.0  # any heading
+    for joint, dofs in m.legs().values():
+        d = list(dofs)
+        goal = start.clone()
+        goal[:, d] = m.clamp(goal + (torch.rand(40, m.D, generator=g, dtype=start.dtype) * 1.6 - 0.8))[:, d]
+        knee = d[-1]
+        goal[:, knee] = torch.rand(40, generator=g, dtype=start.dtype) * 1.6
+        target = m.joints(goal)[:, joint]
+        got = m.reach(start, joint, dofs, target)
+        err = (m.joints(got)[:, joint] - target).norm(dim=-1)
+        assert err.max() < 0.01, err
+        assert torch.equal(m.clamp(got), got)
+        rest = [k for k in range(m.D) if k not in d]
+        assert torch.equal(got[:, rest], start[:, rest])
+    with pytest.raises(ValueError, match="not below"):
+        m.reach(start, m.joint_names.index("LAnkle"), m.legs()[next(i for i, f in enumerate(m.factors) if f.name == "rthigh")][1], target)

@@ -493,6 +493,106 @@ class BodyModel:
         parts = tuple(sorted(p for i in members for p in self.factors[i].parts))
         return dofs, parts
 
+    def legs(self) -> dict[int, tuple[int, tuple[int, ...]]]:
+        """The legs: for each factor that is a child of the torso's and whose limb carries an
+        ``...Ankle`` joint, ``factor -> (ankle joint, the limb's degrees of freedom that move it)``
+        (found by moving each degree of freedom of the limb from the zero pose)."""
+        out = {}
+        q0 = self.zero_pose(1)
+        base = self.joints(q0)[0]
+        for i, f in enumerate(self.factors):
+            if f.parent != 0:
+                continue
+            dofs, _ = self.subtree(i)
+            moved = {}
+            for d in dofs:
+                q = q0.clone()
+                q[0, d] += 0.2
+                moved[d] = (self.joints(q)[0] - base).norm(dim=-1) > 1e-4  # (J,)
+            for j, name in enumerate(self.joint_names):
+                reach = tuple(d for d in dofs if bool(moved[d][j]))
+                if name.endswith("Ankle") and reach:
+                    out[i] = (j, reach)
+        return out
+
+    @torch.no_grad()
+    def reach(self, q: torch.Tensor, joint: int, dofs: tuple[int, ...], target: torch.Tensor, iterations: int = 6, damping: float = 1e-3) -> torch.Tensor:
+        """Poses ``q (N, D)`` with the revolute ``dofs`` (of one chain, root first) moved so that joint
+        ``joint`` comes near ``target (N, 3)``: inverse kinematics within the joint limits.
+
+        With two or more, the last (the knee) is first bent to the target's distance from the
+        first's joint (the law of cosines, the segments straight at 0). Then damped least squares
+        steps, each at most 0.5 rad a degree of freedom: a revolute joint's column of the Jacobian
+        is its world axis crossed with the lever to the joint. Only the chain's frames below the
+        first degree of freedom are composed again at each step.
+        """
+        q = self.clamp(q.clone())
+        dt, dev = q.dtype, q.device
+        first = self._dof_frame(int(dofs[0]))
+        chain = [int(self.marker_link[joint])]  # the frames from the root to the joint's link
+        while self._parent[chain[-1]] >= 0:
+            chain.append(self._parent[chain[-1]])
+        chain.reverse()
+        if first not in chain:
+            raise ValueError(f"joint {self.joint_names[joint]!r} is not below degree of freedom {self.dof_names[int(dofs[0])]!r}")
+        split = chain.index(first)
+        if any(self._kind[f] == "prismatic" for f in chain[split:]):
+            raise ValueError("reach: the chain below the first degree of freedom must have revolute joints only")
+        pris = {f: i for i, f in enumerate(self._pris_frame.tolist())}
+        off_R, off_t = self.off_R[chain].to(dt), self.off_t[chain].to(dt)
+        rev = [i for i, f in enumerate(chain) if self._kind[f] == "revolute" and self._dof[f] >= 0]
+        rev_dof = torch.as_tensor([self._dof[chain[i]] for i in rev], dtype=torch.long, device=dev)
+        a = self._axes[[chain[i] for i in rev]].to(dtype=dt, device=dev)  # (m, 3) in each joint's frame
+        zero = torch.zeros_like(a[:, 0])
+        K = torch.stack([zero, -a[:, 2], a[:, 1], a[:, 2], zero, -a[:, 0], -a[:, 1], a[:, 0], zero], -1).reshape(-1, 3, 3)
+        KK, I3 = K @ K, torch.eye(3, dtype=dt, device=dev)
+        marker = self.marker_pts[joint].to(dt)
+
+        def compose(q, R, t, frames):  # the chain's frames ``frames`` on top of (R, t): the moving ones' (R, t), and the last (R, t)
+            th = q[:, rev_dof, None, None]
+            Rj = I3 + torch.sin(th) * K + (1 - torch.cos(th)) * KK  # (N, m, 3, 3)
+            at = {}
+            for i in frames:
+                f = chain[i]
+                lt = off_t[i] if f not in pris else off_t[i] + self._pris_dir[pris[f]] * q[:, self._dof[f], None]
+                t = t + (R @ lt[..., None])[..., 0]
+                R = R @ off_R[i]
+                if i in rev:
+                    R = R @ Rj[:, rev.index(i)]
+                    at[i] = (R, t)
+            return at, R, t
+
+        n = q.shape[0]
+        _, Rp, tp = compose(q, I3.expand(n, 3, 3), torch.zeros(n, 3, dtype=dt, device=dev), range(split))  # above the chain's first dof: fixed
+
+        def pose(q):  # the moving frames' (R, t) and the joint's position
+            at, R, t = compose(q, Rp, tp, range(split, len(chain)))
+            return at, t + (R @ marker[:, None])[..., 0]
+
+        d = torch.as_tensor(dofs, dtype=torch.long, device=dev)
+        slot = [chain.index(self._dof_frame(int(k))) for k in dofs]  # each dof's place in the chain
+        axes = a[[rev.index(i) for i in slot]]
+        eye = I3 * damping
+        if len(dofs) >= 2:  # the knee bent to the target's distance
+            at, p = pose(q)
+            hip, knee = at[slot[0]][1], at[slot[-1]][1]
+            l1, l2 = (knee - hip).norm(dim=-1), (p - knee).norm(dim=-1)
+            dist = torch.minimum(torch.maximum((target - hip).norm(dim=-1), (l1 - l2).abs() + 1e-3), l1 + l2 - 1e-3)
+            bend = torch.acos(((dist**2 - l1**2 - l2**2) / (2 * l1 * l2)).clamp(-1.0, 1.0))
+            k = int(d[-1])
+            q[:, k] = bend if float(self.upper[k]) >= -float(self.lower[k]) else -bend
+            q = self.clamp(q)
+        for _ in range(iterations):
+            at, p = pose(q)
+            Rs = torch.stack([at[i][0] for i in slot], 1)  # (N, k, 3, 3)
+            ts = torch.stack([at[i][1] for i in slot], 1)  # (N, k, 3)
+            J = torch.linalg.cross((Rs @ axes[..., None])[..., 0], p[:, None] - ts, dim=-1).transpose(1, 2)  # (N, 3, k)
+            r = (target - p)[..., None]
+            dq = (J.transpose(1, 2) @ torch.linalg.solve(J @ J.transpose(1, 2) + eye, r))[..., 0]
+            q[:, d] += dq.clamp(-0.5, 0.5)
+            q = self.clamp(q)
+        return q
+
     def max_step(self, fps: float) -> torch.Tensor:
         """Largest change of each degree of freedom in one frame ``(D,)``: its speed / fps."""
         return self.speed / fps
