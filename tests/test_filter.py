@@ -232,3 +232,26 @@ def test_tracked_backwards_o_keeps_the_walking_direction(world):
     first = filt.step(maps[0])
     assert first.reinitialised and filt.start_pose is None
     assert float(_heading_error_deg(body, first.pose[None], truth[:1])[0]) < 45.0
+
+
+@pytest.mark.parametrize("hull_search", [0, 32])
+def test_a_lost_leg_is_found_where_the_hull_puts_its_foot(world, hull_search):
+    """The left leg kicked 1.2 rad forwards, the rest on the truth: with candidates aimed at the visual
+    hull's feet the ankle is back within 8 cm after two frames; without them (and without the limb
+    lattice) the filter's steps cannot bring it back so soon."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(
+        body, Likelihood(body, scores="PC"), make_diffusion("adaptive", particles=50), 30.0, seed=1,
+        limb_search=0, hull_search=hull_search, refine="none", turn_every=0,
+    )  # fmt: skip
+    lost = truth[10].clone()
+    flex, knee = body.dof_names.index("lhip_flex"), body.dof_names.index("lknee")
+    lost[flex], lost[knee] = 1.2, 0.0
+    filt.reset(lost)
+    ankle = body.joint_names.index("LAnkle")
+    for i in (10, 11):
+        pose = filt.step(maps[i]).pose
+    err = float((body.joints(pose[None])[0, ankle] - body.joints(truth[11:12])[0, ankle]).norm()) * 100
+    start = float((body.joints(lost[None])[0, ankle] - body.joints(truth[11:12])[0, ankle]).norm()) * 100
+    assert start > 40.0
+    assert (err < 8.0) if hull_search else (err > 20.0), err

@@ -15,7 +15,8 @@ The model side (body, likelihood) is kept apart from this algorithm: the
 filter calls ``likelihood(q, maps, parts=..., displacement=...,
 use_orientation=...)`` for the weights and ``likelihood.pixel`` for the fit
 and the search, and the body's ``factors``, ``clamp``, ``max_step``,
-``stances`` and ``standing_height``; the floor area comes from the cameras.
+``stances``, ``standing_height``, ``legs`` and ``reach``; the floor area comes from the cameras,
+the leg candidates' targets from the silhouettes' visual hull (:mod:`mocap_torch.observe.hull`).
 Its settings are a frozen :class:`FilterSettings`.
 """
 
@@ -32,6 +33,7 @@ import torch
 from .._checks import check_choice, check_positive
 from ..body import BodyModel
 from ..cameras import floor_bounds
+from ..observe.hull import hull_points
 from ..refine import RefineSettings, refine_poses
 from ..scores import FrameMaps, Likelihood
 from .diffusion import lattice
@@ -78,6 +80,15 @@ class FilterSettings:
             the joint limits, so that a lost limb is searched for again on its own;
             the set is weighted together and resampling keeps the best (0: none;
             the default 64 lowered the accuracy suite's errors, see the README).
+        hull_search: at each leg's root factor (a child of the torso's whose limb carries an
+            ankle), this many candidates join the particles too: particles whose ankle is put, by
+            inverse kinematics (:meth:`~mocap_torch.body.BodyModel.reach`), at a point drawn from
+            the frame's visual hull near the floor (:func:`~mocap_torch.observe.hull.hull_points`,
+            below 0.58 m, within 0.75 m of the particles' mean place). The hull holds the feet
+            wherever two cameras see them, so a lost leg is searched for where the images put a
+            foot, not only over the whole of its joint limits (0: none). The ``paper8`` config
+            sets 0: its legs' two degrees of freedom each are covered by ``limb_search``, and
+            the candidates made its scenes of the accuracy suite worse (see the README).
         limb_parts: what weights a limb's root factor: ``"own"`` (the parts placed
             so far, strictly factored) or ``"whole"`` (with the rest of the limb at
             the angles it had, as ``root_parts`` does for the torso); with
@@ -139,6 +150,7 @@ class FilterSettings:
     init_passes: int = 5
     root_parts: str = "whole"
     limb_search: int = 64
+    hull_search: int = 32
     limb_parts: str = "own"
     init_turns: bool = True
     turn_every: int = 10
@@ -167,7 +179,7 @@ class FilterSettings:
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
         check_choice(self.start, STARTS, "start")
-        for k in ("limb_search", "turn_every", "search_every"):
+        for k in ("limb_search", "hull_search", "turn_every", "search_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
@@ -353,6 +365,9 @@ class FactoredFilter:
         self._search_generator = torch.Generator(device=body.device)
         self._search_generator.manual_seed(int(seed) + 104729)
         self.step_size = body.max_step(self.fps)
+        self._legs = body.legs() if self.settings.hull_search else {}  # leg factor -> (ankle joint, its chain's dofs)
+        self._feet_kept = None  # (maps, place, points): the last frame's hull near the floor
+        self._ankle_z: dict[int, float] = {}  # ankle joint -> its height standing (_feet)
         self.particles: torch.Tensor | None = None
         self.log_w: torch.Tensor | None = None
         self.history: list[torch.Tensor] = []  # past estimates (D,)
@@ -415,6 +430,37 @@ class FactoredFilter:
         base[:, d] = lo + u * (hi - lo)
         return base
 
+    # the grid of the hull's points near the floor that leg candidates aim at (m): half-side, step, levels
+    HULL_BOX = dict(radius=0.75, step=0.05, z0=0.04, z1=0.58, dz=0.06)
+
+    def _feet(self, maps: FrameMaps, q: torch.Tensor) -> torch.Tensor:
+        """The hull's grid points near the floor around the particles ``q``' mean place; kept for the
+        frame's other walks (hypotheses, passes) while that place stays within 0.2 m. With them, the
+        ankles' heights in the body's standing zero pose (:attr:`_ankle_z`; the body's shape may change
+        between frames)."""
+        tx, ty, tz = self.body.position_dofs
+        xy = (float(q[:, tx].mean()), float(q[:, ty].mean()))
+        kept = self._feet_kept
+        if kept is None or kept[0] is not maps or math.dist(kept[1], xy) > 0.2:
+            kept = self._feet_kept = (maps, xy, hull_points(maps, xy, **self.HULL_BOX))
+            stand = self.body.zero_pose(1)
+            stand[0, tz] = self.body.standing_height
+            z = self.body.joints(stand)[0, :, 2]
+            self._ankle_z = {j: float(z[j]) for j, _ in self._legs.values()}
+        return kept[2]
+
+    def _hull_candidates(self, q: torch.Tensor, leg: tuple[int, tuple[int, ...]], feet: torch.Tensor, n: int, generator: torch.Generator) -> torch.Tensor:
+        """``n`` particles drawn from ``q`` with the leg's ankle put at targets drawn from the grid cells
+        of ``feet (M, 3)`` (anywhere in the cell, at the ankle's standing height at least)."""
+        joint, dofs = leg
+        base = q[torch.randint(q.shape[0], (n,), generator=generator, device=q.device)]
+        box = self.HULL_BOX
+        cell = torch.tensor([box["step"], box["step"], box["dz"]], dtype=q.dtype, device=q.device)
+        target = feet[torch.randint(feet.shape[0], (n,), generator=generator, device=q.device)].to(q.dtype)
+        target = target + (torch.rand(n, 3, generator=generator, dtype=q.dtype, device=q.device) - 0.5) * cell
+        target[:, 2] = target[:, 2].clamp(min=self._ankle_z[joint])
+        return self.body.reach(base, joint, dofs, target)
+
     def forget(self, start_pose: torch.Tensor | None = None) -> None:
         """Forget the state: the next frame is searched for anew, or, given ``start_pose (D,)``,
         filtered from it as from the search's pose (``init_passes`` wide walks), with no search."""
@@ -446,11 +492,17 @@ class FactoredFilter:
                     t1 = time.perf_counter()
                     whole = cfg.root_parts == "whole" or (reinit and k < passes - 1)
                     parts = None if (i == 0 and whole) else factor.cumulative_parts
-                    if i > 0 and factor.parent == 0 and (cfg.limb_search or cfg.limb_parts == "whole"):
+                    leg = self._legs.get(i)
+                    if i > 0 and factor.parent == 0 and (cfg.limb_search or cfg.limb_parts == "whole" or leg is not None):
                         limb_dofs, limb_parts = self.body.subtree(i)
                         parts = tuple(sorted(set(factor.cumulative_parts) | set(limb_parts)))
-                        if cfg.limb_search and j == 0:
-                            q = torch.cat([q, self._limb_candidates(q, limb_dofs, cfg.limb_search, generator)])
+                        if j == 0:
+                            extra = [self._limb_candidates(q, limb_dofs, cfg.limb_search, generator)] if cfg.limb_search else []
+                            if leg is not None:
+                                feet = self._feet(maps, q)
+                                if feet.shape[0]:
+                                    extra.append(self._hull_candidates(q, leg, feet, cfg.hull_search, generator))
+                            q = torch.cat([q, *extra])
                     lw = self.likelihood(q, maps, parts=parts, displacement=disp, use_orientation=(i == 0))
                     lw = torch.nan_to_num(lw, nan=-1e30, neginf=-1e30)
                     stages.append((i, q, lw))
