@@ -548,17 +548,24 @@ class BodyModel:
         KK, I3 = K @ K, torch.eye(3, dtype=dt, device=dev)
         marker = self.marker_pts[joint].to(dt)
 
+        # offsets that change nothing (the identity, no shift) are skipped: the same numbers, fewer small products
+        turned = [not torch.equal(off_R[i], I3) for i in range(len(chain))]
+        shifted = [chain[i] in pris or bool(off_t[i].any()) for i in range(len(chain))]
+
         def compose(q, R, t, frames):  # the chain's frames ``frames`` on top of (R, t): the moving ones' (R, t), and the last (R, t)
-            th = q[:, rev_dof, None, None]
-            Rj = I3 + torch.sin(th) * K + (1 - torch.cos(th)) * KK  # (N, m, 3, 3)
+            moving = [k for k, i in enumerate(rev) if i in frames]
+            th = q[:, rev_dof[moving], None, None]
+            Rj = dict(zip((rev[k] for k in moving), (I3 + torch.sin(th) * K[moving] + (1 - torch.cos(th)) * KK[moving]).unbind(1)))
             at = {}
             for i in frames:
                 f = chain[i]
-                lt = off_t[i] if f not in pris else off_t[i] + self._pris_dir[pris[f]] * q[:, self._dof[f], None]
-                t = t + (R @ lt[..., None])[..., 0]
-                R = R @ off_R[i]
-                if i in rev:
-                    R = R @ Rj[:, rev.index(i)]
+                if shifted[i]:
+                    lt = off_t[i] if f not in pris else off_t[i] + self._pris_dir[pris[f]] * q[:, self._dof[f], None]
+                    t = t + (R @ lt[..., None])[..., 0]
+                if turned[i]:
+                    R = R @ off_R[i]
+                if i in Rj:
+                    R = R @ Rj[i]
                     at[i] = (R, t)
             return at, R, t
 
