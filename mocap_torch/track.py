@@ -21,6 +21,11 @@ signals, resuming and provenance are :mod:`mocap_torch.bookkeeping`.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # python -m mocap_torch.track: the decoding process starts before the imports below
+    from mocap_torch._warm import start as _start_decoder
+
+    _start_decoder()
+
 import dataclasses
 import itertools
 import json
@@ -38,6 +43,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from tqdm import tqdm
 
+from . import _warm
 from ._exit import exit_now
 from .bookkeeping import (
     STEADY_AFTER, SignalGuard, config_hash, discard_hydra_only, git_commit, is_complete, provenance, resume_command, steady_fps,
@@ -125,6 +131,7 @@ def run(cfg, out_dir: str | Path) -> dict:
             return _track(cfg, settings, capture, path, out, device, guard, decode, reduce)
     finally:
         capture.close()
+        _warm.dismiss()  # a decoding process started early and not taken (one frame, decoded in threads): ended
 
 
 def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:

@@ -287,8 +287,12 @@ def user_fps(args, scene: Path, scores: str, diffusion: str, particles: int, thr
     tracking of the capture's first 2 s (and torch.compile's warm-up where a graph is compiled), so it is
     stated beside the figure, not taken out of it.
     """
+    # the console command, as a user types it (its entry point starts the decoding process before the
+    # imports, mocap_torch._warm); `python -m mocap_torch.track` where it is not installed beside this Python
+    script = Path(sys.executable).with_name("mocap-track")
+    command = [str(script)] if script.is_file() else [sys.executable, "-m", "mocap_torch.track"]
     base = [
-        sys.executable, "-m", "mocap_torch.track", f"capture.path={scene}", f"scores={scores}", f"diffusion={diffusion}",
+        *command, f"capture.path={scene}", f"scores={scores}", f"diffusion={diffusion}",
         f"diffusion.particles={particles}", f"device.threads={threads}", "resume=false", *args.set,
     ]  # fmt: skip
     work = Path(args.workdir) / f"user_{scene.name}_{scores}_{diffusion}_{threads}"

@@ -6,6 +6,7 @@ import shutil
 import pytest
 import torch
 
+from mocap_torch import _warm
 from mocap_torch.capture import load_capture
 from mocap_torch.capture.prefetch import ProcessFrames, process_frames, slot_count
 from mocap_torch.errors import CaptureError
@@ -73,6 +74,64 @@ def test_started_early_and_closed_unread(scene):
     unread.close()
     unread.close()  # idempotent
     assert not unread.proc.is_alive()
+
+
+def test_a_child_started_before_the_imports_is_the_one_that_decodes(scene):
+    """``mocap-track``'s entry point starts the decoding process before torch is imported
+    (:mod:`mocap_torch._warm`): the first ProcessFrames takes that process, which decodes the same
+    frames; the next one starts its own."""
+    cap = load_capture(scene)
+    try:
+        assert _warm.start()
+        assert not _warm.start()  # one at a time
+        early = _warm._held[0]
+        with ProcessFrames(cap, 2, 9) as taken:
+            assert taken.proc is early
+            got = list(taken)
+        assert not early.is_alive()
+        ref = list(cap.frames(start=2, stop=9))
+        assert [b.index for b in got] == list(range(2, 9))
+        for a, b in zip(ref, got):
+            assert torch.equal(a.images, b.images) and torch.equal(a.present, b.present) and (a.masks is None) == (b.masks is None)
+        with ProcessFrames(cap, 0, 2) as fresh:
+            assert fresh.proc is not early
+            assert [b.index for b in fresh] == [0, 1]
+    finally:
+        _warm.dismiss()
+
+
+def test_a_child_started_early_and_not_taken_is_ended(scene):
+    """A command that decodes nothing in a child (one frame, threads) ends the waiting process, also at exit."""
+    assert _warm.start()
+    early = _warm._held[0]
+    _warm.dismiss()
+    assert not early.is_alive() and _warm.take() is None
+    _warm.dismiss()  # idempotent
+
+
+def test_the_command_ends_a_child_it_did_not_take(scene, tmp_path):
+    """``mocap-track`` on one frame (no decoding process needed) leaves no process behind, and bad input
+    exits with its code at once, the started child ended."""
+    import subprocess
+    import sys
+    import time
+
+    code = (
+        "import sys, mocap_torch._warm as w; w.start(); p = w._held[0]; sys.argv = ['mocap-track', *sys.argv[1:]]\n"
+        "import atexit; atexit.register(lambda: print('PID', p.pid, flush=True))\n"
+        "from mocap_torch.track import main; main()\n"
+    )
+    for args, rc in (([f"capture.path={scene}", "capture.frames=1", "body.shape=none"], 0), (["capture.path=/no/such/capture"], 2)):
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-c", code, *args, f"hydra.run.dir={tmp_path / str(rc)}", "output.progress=false"],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert res.returncode == rc, res.stderr[-2000:]
+        pid = int(res.stdout.split("PID")[-1].split()[0])
+        assert time.perf_counter() - t0 < 60
+        with pytest.raises(ProcessLookupError):  # gone (killed and reaped by its parent)
+            import os
+
+            os.kill(pid, 0)
 
 
 @pytest.mark.parametrize("shape", ["none", "auto"])

@@ -28,6 +28,8 @@ from typing import Iterator
 
 import torch
 
+from .. import _warm
+from .._warm import can_spawn
 from ..errors import CaptureError
 from .reader import Capture, FrameBatch
 
@@ -92,20 +94,9 @@ def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, read
             cap.close()
 
 
-def can_spawn() -> bool:
-    """Whether this process can start the decoding process.
-
-    Not from a daemonic process (which may have no children), nor where another
-    library has set a start method of its own (joblib's ``loky`` workers): a
-    spawned child re-reads the global start method and fails on one it does not know.
-    """
-    import multiprocessing as mp
-
-    return not mp.current_process().daemon and mp.get_start_method(allow_none=True) in (None, "spawn", "fork", "forkserver")
-
-
 class ProcessFrames:
-    """``capture.frames(start, stop, masks=masks, reduce=reduce)`` decoded in a child process that starts now.
+    """``capture.frames(start, stop, masks=masks, reduce=reduce)`` decoded in a child process that starts now,
+    or in the one the command's entry point started before its imports (:mod:`mocap_torch._warm`).
 
     Made before other work (a calibration check, a body-shape fit), the
     child's start-up (a fresh interpreter importing torch: seconds) overlaps
@@ -133,7 +124,6 @@ class ProcessFrames:
         V, (w, h) = len(capture.camera_names), capture.image_size
         w, h = w // reduce, h // reduce
         want_masks = bool(masks) and capture.has_masks
-        ctx = torch.multiprocessing.get_context("spawn")
         # 8-bit: a quarter of the bytes; image files decoded at 1/k come as float32 block means (as many bytes as
         # the full-size 8-bit frame), whose 8-bit rounding moved the accuracy suite's errors
         self._float = reduce > 1 and capture.source != "videos"
@@ -143,16 +133,24 @@ class ProcessFrames:
         self.slots = int(slots)
         self.images = torch.empty((slots, V, 3, h, w), dtype=torch.float32 if self._float else torch.uint8).share_memory_()
         self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
-        self.free, self.ready = ctx.Queue(), ctx.Queue()
+        warm = _warm.take()  # the process the command's entry point started before its imports, where it did
+        if warm is not None:
+            # the job queue is kept as long as the child: a queue freed before a child just spawned has read
+            # its handles unlinks their semaphores under it
+            self.proc, self._jobs, self.free, self.ready = warm
+            self._jobs.put((str(capture.root), ranges, want_masks, self.images, self.masks, reduce))
+        else:
+            ctx = torch.multiprocessing.get_context("spawn")
+            self.free, self.ready = ctx.Queue(), ctx.Queue()
+            self.proc = ctx.Process(
+                target=_child,
+                args=(str(capture.root), ranges, want_masks, self.images, self.masks, self.free, self.ready, os.getpid(), reduce),
+                daemon=True,
+                name="mocap-decode",
+            )
+            self.proc.start()
         for k in range(slots):
             self.free.put(k)
-        self.proc = ctx.Process(
-            target=_child,
-            args=(str(capture.root), ranges, want_masks, self.images, self.masks, self.free, self.ready, os.getpid(), reduce),
-            daemon=True,
-            name="mocap-decode",
-        )
-        self.proc.start()
         self._closed = False
 
     def __enter__(self) -> "ProcessFrames":
@@ -216,7 +214,7 @@ class ProcessFrames:
         if self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(timeout=2.0)
-        for q in (self.free, self.ready):
+        for q in (self.free, self.ready, *([self._jobs] if hasattr(self, "_jobs") else [])):
             q.cancel_join_thread()  # nothing left in them matters
             q.close()
 
