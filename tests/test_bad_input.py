@@ -175,7 +175,8 @@ def _cli(capture: Path, out: Path) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
-# Many short runs: this file run as a script runs mocap-track's console entry (mocap_torch.track:main)
+# Many short runs: this file run as a script runs mocap-track's command (mocap_torch.track:main, which the console
+# entry mocap_torch._warm:track_main calls once it has started the decoding process)
 # once per job, each in its own forked process, so that Python, torch and Hydra start once.
 def _fork_cli(args: list, stdout: str, stderr: str) -> int:
     import traceback
