@@ -369,3 +369,42 @@ def test_bilinear_reads_shift_each_image_once():
     assert torch.equal(_minus(img, 30.0), img - 30.0)
     g = torch.rand(2, 1, 6, 8, requires_grad=True)
     assert _minus(g, 1.0).requires_grad and not hasattr(g, "_mocap_minus")
+
+
+def test_the_library_builds_wherever_there_is_a_compiler():
+    """A C compiler on the machine and no ``MOCAP_TORCH_NATIVE=0``: the library is built and loaded. (Without this a
+    source that does not compile would only turn the native path off, and its tests would skip.)"""
+    import os
+    import shutil
+
+    if os.environ.get("MOCAP_TORCH_NATIVE", "1") == "0" or not (os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")):
+        pytest.skip("no C compiler, or the native path turned off")
+    assert native.available()
+
+
+@needs_native
+@pytest.mark.parametrize("name", ["paper8", "full"])
+def test_native_reach_is_the_tensor_paths(name):
+    """``reach_native`` takes the steps of :meth:`BodyModel.reach` in C, in double: the poses of the tensor path in
+    double to 2e-5 rad (the float32 tensor path's own rounding is 1e-4), the other degrees of freedom untouched,
+    on a shape other than the table's; poses it cannot take (float64) go to the tensor path."""
+    shape = {"thigh": 1.1, "shin": 0.9, "hip_width": 1.1}
+    body, exact = load_body(name, shape=shape), load_body(name, shape=shape, dtype=torch.float64)
+    g = torch.Generator().manual_seed(3)
+    tz = body.position_dofs[2]
+    for joint, dofs in body.legs().values():
+        q = body.zero_pose(40)
+        q[:, tz] = body.standing_height
+        q[:, 6:] += 0.3 * torch.randn(40, q.shape[1] - 6, generator=g)
+        q[:, :2] += torch.randn(40, 2, generator=g)
+        q[:, 3:6] += 0.3 * torch.randn(40, 3, generator=g)
+        q = body.clamp(q)
+        target = body.joints(q)[:, joint] + 0.2 * torch.randn(40, 3, generator=g)
+        want = exact.reach(q.double(), joint, dofs, target.double())
+        got = native.reach_native(body, q, joint, dofs, target)
+        assert got.dtype == torch.float32 and (got.double() - want).abs().max() < 2e-5
+        rest = torch.ones(q.shape[1], dtype=torch.bool)
+        rest[list(dofs)] = False
+        assert torch.equal(got[:, rest], body.clamp(q)[:, rest])
+        assert bool(((got >= body.lower) & (got <= body.upper)).all())
+        assert torch.equal(native.reach_native(body, q.double(), joint, dofs, target.double()), body.reach(q.double(), joint, dofs, target.double()))

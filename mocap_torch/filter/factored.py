@@ -35,7 +35,7 @@ from ..body import BodyModel
 from ..cameras import floor_bounds
 from ..observe.hull import hull_points
 from ..refine import RefineSettings, refine_poses
-from ..scores import FrameMaps, Likelihood
+from ..scores import FrameMaps, Likelihood, native
 from .diffusion import lattice
 from .resampling import Weights
 
@@ -459,6 +459,8 @@ class FactoredFilter:
         target = feet[torch.randint(feet.shape[0], (n,), generator=generator, device=q.device)].to(q.dtype)
         target = target + (torch.rand(n, 3, generator=generator, dtype=q.dtype, device=q.device) - 0.5) * cell
         target[:, 2] = target[:, 2].clamp(min=self._ankle_z[joint])
+        if getattr(self.likelihood, "native", False):  # the same steps in C (3.6 ms -> 0.1 for 32 poses)
+            return native.reach_native(self.body, base, joint, dofs, target)
         return self.body.reach(base, joint, dofs, target)
 
     def forget(self, start_pose: torch.Tensor | None = None) -> None:

@@ -52,7 +52,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "reach_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +148,9 @@ def _load():
     k = lib.mocap_pose_capsules
     k.restype = ctypes.c_int
     k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p, i, p, p, p]
+    r = lib.mocap_reach
+    r.restype = ctypes.c_int
+    r.argtypes = [p, i, i, p, p, p, p, p, p, p, i, p, p, i, p, p, p, p, i, i, ctypes.c_float, i]
     _lib = lib
     return _lib
 
@@ -366,3 +369,53 @@ def pose_capsules_native(body, q: torch.Tensor, cameras, min_depth: float = 0.1)
 def pose_joints_native(body, q: torch.Tensor) -> torch.Tensor:
     """Poses ``(P, D)`` -> :meth:`~mocap_torch.body.BodyModel.joints` ``(P, J, 3)`` by the C library (float32 rounding apart)."""
     return _poses(body, q, None, 0.1, False, True)[2]
+
+
+_chains: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def reach_native(body, q: torch.Tensor, joint: int, dofs: tuple[int, ...], target: torch.Tensor, iterations: int = 6, damping: float = 1e-3) -> torch.Tensor:
+    """:meth:`~mocap_torch.body.BodyModel.reach` by the C library: the same steps, per pose, in double (the
+    poses agree with the tensor path's to rounding, ``tests/test_kernel.py``). The tensor path took 3.6 ms for
+    32 poses, some 2,500 small torch operations; this takes a few microseconds a pose.
+    Poses that :func:`supports_poses` does not take go to the tensor path."""
+    if not supports_poses(body, q) or not 1 <= len(dofs) <= 3:
+        return body.reach(q, joint, dofs, target, iterations, damping)
+    lib = _required()
+    _, kind, dof, A, pdir, _, _ = _tree(body)
+    per = _chains.setdefault(body, {})
+    key = (int(joint), tuple(int(d) for d in dofs))
+    if key not in per:
+        chain = [int(body.marker_link[joint])]
+        while body._parent[chain[-1]] >= 0:
+            chain.append(body._parent[chain[-1]])
+        chain.reverse()
+        frames = [body._dof_frame(int(d)) for d in dofs]
+        if any(f not in chain for f in frames) or any(body._kind[f] == "prismatic" for f in chain[chain.index(frames[0]):]):
+            return body.reach(q, joint, dofs, target, iterations, damping)  # its errors say what is wrong
+        k = key[1][-1]
+        per[key] = (
+            torch.tensor(chain, dtype=torch.int32), torch.tensor(key[1], dtype=torch.int32),
+            torch.tensor([chain.index(f) for f in frames], dtype=torch.int32),
+            1 if float(body.upper[k]) >= -float(body.lower[k]) else -1,
+        )  # fmt: skip
+    chain, d, slot, sign = per[key]
+    axes = per.get("axes")
+    if axes is None:
+        axes = per["axes"] = body._axes.to(torch.float32).contiguous()
+        per["limits"] = (body.lower.to(torch.float32).contiguous(), body.upper.to(torch.float32).contiguous())
+    lower, upper = per["limits"]
+    out = body.clamp(q.detach()).to(torch.float32).contiguous().clone()
+    goal = target.detach().to(torch.float32).contiguous()
+    off_t = body.off_t.to(torch.float32).contiguous()
+    marker = body.marker_pts[joint].to(torch.float32).contiguous()
+    N, D = out.shape
+    if N:
+        rc = lib.mocap_reach(
+            out.data_ptr(), N, D, goal.data_ptr(), kind.data_ptr(), dof.data_ptr(), A.data_ptr(), off_t.data_ptr(), pdir.data_ptr(),
+            axes.data_ptr(), len(chain), chain.data_ptr(), marker.data_ptr(), len(d), d.data_ptr(), slot.data_ptr(), lower.data_ptr(),
+            upper.data_ptr(), int(sign), int(iterations), float(damping), 1,
+        )  # fmt: skip
+        if rc != 0:
+            raise RuntimeError(f"native reach failed ({rc})")
+    return out

@@ -552,3 +552,117 @@ int mocap_pose_capsules(const float *q, const float *cosq, const float *sinq, in
     }
     return 0;
 }
+
+/* BodyModel.reach, per pose: the revolute degrees of freedom dofs (k of them, of one chain, root first) of the
+   poses q (N, D, in place) moved so that the marker point (3, in the chain's last link) comes near target (N, 3).
+   With k >= 2 the last (the knee) is first bent to the target's distance from the first's joint (the law of
+   cosines; knee_sign the side of its limits), then `iterations` damped least squares steps (damping lambda),
+   each at most 0.5 rad a degree of freedom, the Jacobian's columns the world axes crossed with the lever to
+   the marker; after each change the moved degrees of freedom are clamped to [lower, upper]. chain (n_chain):
+   the frames from the root to the marker's link; slot (k): each dof's place in it. The frames' tables are
+   mocap_pose_capsules' (A, off_t, pdir, kind, dof) and axes (F, 3) each joint's axis in its frame. In double,
+   and in another order than the tensor path: the poses agree with it to rounding, not to the bit. */
+static void chain_frames(const float *qp, int n_chain, const int *chain, const int *kind, const int *dof, const float *A,
+                         const float *off_t, const float *pdir, double R[][9], double t[][3]) {
+    for (int c = 0; c < n_chain; ++c) {
+        const int f = chain[c];
+        const float *a0 = A + f * 27, *a1 = a0 + 9, *a2 = a0 + 18;
+        double Rl[9], tl[3];
+        if (kind[f] == 1) {
+            const double s = sin((double)qp[dof[f]]), cm = 1.0 - cos((double)qp[dof[f]]);
+            for (int e = 0; e < 9; ++e) Rl[e] = (double)a0[e] + s * a1[e] + cm * a2[e];
+        } else {
+            for (int e = 0; e < 9; ++e) Rl[e] = a0[e];
+        }
+        for (int e = 0; e < 3; ++e) tl[e] = (double)off_t[f * 3 + e] + (kind[f] == 2 ? (double)pdir[f * 3 + e] * qp[dof[f]] : 0.0);
+        if (c == 0) {
+            for (int e = 0; e < 9; ++e) R[0][e] = Rl[e];
+            for (int e = 0; e < 3; ++e) t[0][e] = tl[e];
+            continue;
+        }
+        const double *P = R[c - 1];
+        for (int r = 0; r < 3; ++r) {
+            for (int cc = 0; cc < 3; ++cc) R[c][r * 3 + cc] = P[r * 3] * Rl[cc] + P[r * 3 + 1] * Rl[3 + cc] + P[r * 3 + 2] * Rl[6 + cc];
+            t[c][r] = t[c - 1][r] + P[r * 3] * tl[0] + P[r * 3 + 1] * tl[1] + P[r * 3 + 2] * tl[2];
+        }
+    }
+}
+
+static void marker_point(const double *R, const double *t, const float *m, double *p) {
+    for (int r = 0; r < 3; ++r) p[r] = R[r * 3] * m[0] + R[r * 3 + 1] * m[1] + R[r * 3 + 2] * m[2] + t[r];
+}
+
+int mocap_reach(float *q, int N, int D, const float *target, const int *kind, const int *dof, const float *A, const float *off_t,
+                const float *pdir, const float *axes, int n_chain, const int *chain, const float *marker, int k, const int *dofs,
+                const int *slot, const float *lower, const float *upper, int knee_sign, int iterations, float damping, int threads) {
+    if (n_chain > MAX_FRAMES || k < 1 || k > 3) return -1;
+#pragma omp parallel for num_threads(threads) schedule(static)
+    for (int n = 0; n < N; ++n) {
+        float *qp = q + (int64_t)n * D;
+        const float *g = target + (int64_t)n * 3;
+        double R[MAX_FRAMES][9], t[MAX_FRAMES][3], p[3];
+        const int last = n_chain - 1;
+        if (k >= 2) { /* the knee bent to the target's distance */
+            chain_frames(qp, n_chain, chain, kind, dof, A, off_t, pdir, R, t);
+            marker_point(R[last], t[last], marker, p);
+            const double *hip = t[slot[0]], *knee = t[slot[k - 1]];
+            double l1 = 0, l2 = 0, d = 0;
+            for (int e = 0; e < 3; ++e) {
+                l1 += (knee[e] - hip[e]) * (knee[e] - hip[e]);
+                l2 += (p[e] - knee[e]) * (p[e] - knee[e]);
+                d += ((double)g[e] - hip[e]) * ((double)g[e] - hip[e]);
+            }
+            l1 = sqrt(l1), l2 = sqrt(l2), d = sqrt(d);
+            const double lo = fabs(l1 - l2) + 1e-3, hi = l1 + l2 - 1e-3;
+            d = d < lo ? lo : d;
+            d = d > hi ? hi : d;
+            double c = (d * d - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
+            c = c < -1.0 ? -1.0 : (c > 1.0 ? 1.0 : c);
+            const int kn = dofs[k - 1];
+            qp[kn] = clampf((float)(knee_sign * acos(c)), lower[kn], upper[kn]);
+        }
+        for (int it = 0; it < iterations; ++it) {
+            chain_frames(qp, n_chain, chain, kind, dof, A, off_t, pdir, R, t);
+            marker_point(R[last], t[last], marker, p);
+            double J[3][3] = {{0}}, r[3];
+            for (int j = 0; j < k; ++j) {
+                const double *Rs = R[slot[j]], *ts = t[slot[j]];
+                const float *a = axes + chain[slot[j]] * 3;
+                double w[3], l[3];
+                for (int e = 0; e < 3; ++e) {
+                    w[e] = Rs[e * 3] * a[0] + Rs[e * 3 + 1] * a[1] + Rs[e * 3 + 2] * a[2];
+                    l[e] = p[e] - ts[e];
+                }
+                J[0][j] = w[1] * l[2] - w[2] * l[1];
+                J[1][j] = w[2] * l[0] - w[0] * l[2];
+                J[2][j] = w[0] * l[1] - w[1] * l[0];
+            }
+            for (int e = 0; e < 3; ++e) r[e] = (double)g[e] - p[e];
+            double M[3][3], x[3];
+            for (int a = 0; a < 3; ++a)
+                for (int b = 0; b < 3; ++b) {
+                    double s = a == b ? (double)damping : 0.0;
+                    for (int j = 0; j < k; ++j) s += J[a][j] * J[b][j];
+                    M[a][b] = s;
+                }
+            /* M x = r by the adjugate (M is symmetric positive definite) */
+            const double c00 = M[1][1] * M[2][2] - M[1][2] * M[2][1], c01 = M[1][2] * M[2][0] - M[1][0] * M[2][2],
+                         c02 = M[1][0] * M[2][1] - M[1][1] * M[2][0];
+            const double det = M[0][0] * c00 + M[0][1] * c01 + M[0][2] * c02;
+            const double c10 = M[0][2] * M[2][1] - M[0][1] * M[2][2], c11 = M[0][0] * M[2][2] - M[0][2] * M[2][0],
+                         c12 = M[0][1] * M[2][0] - M[0][0] * M[2][1];
+            const double c20 = M[0][1] * M[1][2] - M[0][2] * M[1][1], c21 = M[0][2] * M[1][0] - M[0][0] * M[1][2],
+                         c22 = M[0][0] * M[1][1] - M[0][1] * M[1][0];
+            x[0] = (c00 * r[0] + c10 * r[1] + c20 * r[2]) / det;
+            x[1] = (c01 * r[0] + c11 * r[1] + c21 * r[2]) / det;
+            x[2] = (c02 * r[0] + c12 * r[1] + c22 * r[2]) / det;
+            for (int j = 0; j < k; ++j) {
+                double dq = J[0][j] * x[0] + J[1][j] * x[1] + J[2][j] * x[2];
+                dq = dq < -0.5 ? -0.5 : (dq > 0.5 ? 0.5 : dq);
+                const int dj = dofs[j];
+                qp[dj] = clampf((float)(qp[dj] + dq), lower[dj], upper[dj]);
+            }
+        }
+    }
+    return 0;
+}
