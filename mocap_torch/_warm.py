@@ -23,10 +23,30 @@ import os
 import queue
 import signal
 
-__all__ = ["can_spawn", "start", "take", "dismiss"]
+__all__ = ["can_spawn", "start", "take", "dismiss", "track_main", "ignore_group_signals", "get_while", "GONE"]
 
 _POLL_S = 0.5  # how often the waiting child checks that its parent is still there
 _held: tuple | None = None  # (process, jobs, free, ready) of the started child, until taken
+GONE = object()  # what get_while returns once the parent has gone
+
+
+def ignore_group_signals() -> None:
+    """In the decoding process: Ctrl-C or a killed job reach the whole process group; the parent handles
+    them (writes what was tracked) and ends the child, which also ends when the parent is gone."""
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
+
+
+def get_while(q, parent: int):
+    """In the decoding process: the next item of the queue ``q``, or :data:`GONE` once the process
+    ``parent`` is no longer this one's parent."""
+    while True:
+        try:
+            return q.get(timeout=_POLL_S)
+        except queue.Empty:
+            if os.getppid() != parent:
+                return GONE
 
 
 def can_spawn() -> bool:
@@ -86,19 +106,11 @@ def _close(held: tuple) -> None:
 def _wait(jobs, free, ready, parent: int) -> None:
     """The child: import the decoder, wait for its job ``(root, ranges, want_masks, images, masks, reduce)``
     (None: none will come), then decode it into the shared slots as a freshly spawned decoder does."""
-    for name in ("SIGINT", "SIGTERM", "SIGHUP"):  # as the decoder: the parent handles them and ends the child
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_IGN)
+    ignore_group_signals()
     from .capture import prefetch  # torch and the readers: the seconds this process is started early for
 
-    while True:
-        try:
-            job = jobs.get(timeout=_POLL_S)
-            break
-        except queue.Empty:
-            if os.getppid() != parent:
-                return  # the parent is gone
-    if job is None:
+    job = get_while(jobs, parent)
+    if job is None or job is GONE:
         return
     root, ranges, want_masks, images, masks, reduce = job
     prefetch._child(root, ranges, want_masks, images, masks, free, ready, parent, reduce)

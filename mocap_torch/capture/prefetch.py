@@ -22,7 +22,6 @@ from __future__ import annotations
 import logging
 import os
 import queue
-import signal
 from pathlib import Path
 from typing import Iterator
 
@@ -56,12 +55,7 @@ def slot_count(slot_bytes: int, frames: int, budget: int = SLOT_BUDGET, shm: str
 
 def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
     """The decoding process: stream the capture's ``ranges`` of frames, one after the other, into the shared slots."""
-    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
-        # Ctrl-C or a killed job reach the whole process group: the parent handles
-        # them (writes what was tracked) and ends the child, which also ends when
-        # the parent is gone
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_IGN)
+    _warm.ignore_group_signals()
     logging.getLogger("mocap_torch").setLevel(logging.ERROR)  # the parent has said what loading says
     torch.set_num_threads(1)
     cap = None
@@ -69,14 +63,8 @@ def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, read
         cap = Capture(root, validate_images=False)
         for part, (start, stop, step) in enumerate(ranges):
             for batch in cap.frames(start=start, stop=stop, step=step, masks=want_masks, dtype=images.dtype, reduce=reduce):
-                while True:
-                    try:
-                        k = free.get(timeout=_POLL_S)
-                        break
-                    except queue.Empty:
-                        if os.getppid() != parent:
-                            return  # the parent is gone
-                if k is None:
+                k = _warm.get_while(free, parent)
+                if k is None or k is _warm.GONE:
                     return
                 images[k].copy_(batch.images)
                 if want_masks and batch.masks is not None:
