@@ -112,6 +112,7 @@ def test_a_child_started_early_and_not_taken_is_ended(scene):
 def test_the_command_ends_a_child_it_did_not_take(scene, tmp_path):
     """``mocap-track`` on one frame (no decoding process needed) leaves no process behind, and bad input
     exits with its code at once, the started child ended."""
+    import os
     import subprocess
     import sys
     import time
@@ -129,8 +130,6 @@ def test_the_command_ends_a_child_it_did_not_take(scene, tmp_path):
         pid = int(res.stdout.split("PID")[-1].split()[0])
         assert time.perf_counter() - t0 < 60
         with pytest.raises(ProcessLookupError):  # gone (killed and reaped by its parent)
-            import os
-
             os.kill(pid, 0)
 
 
