@@ -515,6 +515,23 @@ class BodyModel:
                     out[i] = (j, reach)
         return out
 
+    def reach_chain(self, joint: int, dofs: tuple[int, ...]) -> tuple[list[int], list[int], float]:
+        """:meth:`reach`'s chain for ``joint`` moved by ``dofs``: the frames from the root to the joint's link,
+        each degree of freedom's place in it, and the side the last one (the knee) bends to within its
+        limits (1 or -1). Raises ValueError where :meth:`reach` cannot move the joint with them."""
+        chain = [int(self.marker_link[joint])]
+        while self._parent[chain[-1]] >= 0:
+            chain.append(self._parent[chain[-1]])
+        chain.reverse()
+        first = self._dof_frame(int(dofs[0]))
+        if first not in chain:
+            raise ValueError(f"joint {self.joint_names[joint]!r} is not below degree of freedom {self.dof_names[int(dofs[0])]!r}")
+        if any(self._kind[f] == "prismatic" for f in chain[chain.index(first):]):
+            raise ValueError("reach: the chain below the first degree of freedom must have revolute joints only")
+        slot = [chain.index(self._dof_frame(int(k))) for k in dofs]
+        k = int(dofs[-1])
+        return chain, slot, 1.0 if float(self.upper[k]) >= -float(self.lower[k]) else -1.0
+
     @torch.no_grad()
     def reach(self, q: torch.Tensor, joint: int, dofs: tuple[int, ...], target: torch.Tensor, iterations: int = 6, damping: float = 1e-3) -> torch.Tensor:
         """Poses ``q (N, D)`` with the revolute ``dofs`` (of one chain, root first) moved so that joint
@@ -528,16 +545,8 @@ class BodyModel:
         """
         q = self.clamp(q.clone())
         dt, dev = q.dtype, q.device
-        first = self._dof_frame(int(dofs[0]))
-        chain = [int(self.marker_link[joint])]  # the frames from the root to the joint's link
-        while self._parent[chain[-1]] >= 0:
-            chain.append(self._parent[chain[-1]])
-        chain.reverse()
-        if first not in chain:
-            raise ValueError(f"joint {self.joint_names[joint]!r} is not below degree of freedom {self.dof_names[int(dofs[0])]!r}")
-        split = chain.index(first)
-        if any(self._kind[f] == "prismatic" for f in chain[split:]):
-            raise ValueError("reach: the chain below the first degree of freedom must have revolute joints only")
+        chain, slot, sign = self.reach_chain(joint, dofs)
+        split = slot[0]
         pris = {f: i for i, f in enumerate(self._pris_frame.tolist())}
         off_R, off_t = self.off_R[chain].to(dt), self.off_t[chain].to(dt)
         rev = [i for i, f in enumerate(chain) if self._kind[f] == "revolute" and self._dof[f] >= 0]
@@ -577,7 +586,6 @@ class BodyModel:
             return at, t + (R @ marker[:, None])[..., 0]
 
         d = torch.as_tensor(dofs, dtype=torch.long, device=dev)
-        slot = [chain.index(self._dof_frame(int(k))) for k in dofs]  # each dof's place in the chain
         axes = a[[rev.index(i) for i in slot]]
         eye = I3 * damping
         if len(dofs) >= 2:  # the knee bent to the target's distance
@@ -587,7 +595,7 @@ class BodyModel:
             dist = torch.minimum(torch.maximum((target - hip).norm(dim=-1), (l1 - l2).abs() + 1e-3), l1 + l2 - 1e-3)
             bend = torch.acos(((dist**2 - l1**2 - l2**2) / (2 * l1 * l2)).clamp(-1.0, 1.0))
             k = int(d[-1])
-            q[:, k] = bend if float(self.upper[k]) >= -float(self.lower[k]) else -bend
+            q[:, k] = bend * sign
             q = self.clamp(q)
         for _ in range(iterations):
             at, p = pose(q)

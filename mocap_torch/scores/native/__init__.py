@@ -386,19 +386,9 @@ def reach_native(body, q: torch.Tensor, joint: int, dofs: tuple[int, ...], targe
     per = _chains.setdefault(body, {})
     key = (int(joint), tuple(int(d) for d in dofs))
     if key not in per:
-        chain = [int(body.marker_link[joint])]
-        while body._parent[chain[-1]] >= 0:
-            chain.append(body._parent[chain[-1]])
-        chain.reverse()
-        frames = [body._dof_frame(int(d)) for d in dofs]
-        if any(f not in chain for f in frames) or any(body._kind[f] == "prismatic" for f in chain[chain.index(frames[0]):]):
-            return body.reach(q, joint, dofs, target, iterations, damping)  # its errors say what is wrong
-        k = key[1][-1]
-        per[key] = (
-            torch.tensor(chain, dtype=torch.int32), torch.tensor(key[1], dtype=torch.int32),
-            torch.tensor([chain.index(f) for f in frames], dtype=torch.int32),
-            1 if float(body.upper[k]) >= -float(body.lower[k]) else -1,
-        )  # fmt: skip
+        chain, slot, sign = body.reach_chain(joint, dofs)
+        i32 = lambda x: torch.tensor(x, dtype=torch.int32)  # noqa: E731
+        per[key] = (i32(chain), i32(key[1]), i32(slot), int(sign))
     chain, d, slot, sign = per[key]
     axes = per.get("axes")
     if axes is None:
