@@ -267,7 +267,7 @@ def _shape_window(cfg, s: TrackSettings, capture, start: int, stop: int) -> int:
     return n if tracked >= 3 else 0
 
 
-def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path, reduce: int = 1, batches=None) -> dict | None:
+def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, out: Path, reduce: int = 1, batches=None, resume: bool = False) -> dict | None:
     """``body.shape``: fit the subject's proportions to the first seconds (``auto``), read them (a file), or keep the table (``none``).
 
     Returns what ``run.json`` records (None for ``none``); ``auto`` writes ``body_shape.json``.
@@ -290,7 +290,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
             raise ConfigError(f"body.shape={b.shape}: {e}") from None
         log.info("body shape: read from %s", b.shape)
         # filter.start=backward as with auto: the first seconds tracked there and back, without the fit
-        back = tracked >= 2 and tracker.start_pass(batches, stride)
+        back = tracked >= 2 and tracker.start_pass(batches, stride, resume=resume)
         return {"fitted": False, "file": str(b.shape), "shape": tracker.body.shape, "lengths_m": tracker.body.segment_lengths(),
                 "start_pass": bool(back), "stride": stride, "seconds": time.perf_counter() - t0}  # fmt: skip
     if tracked < 3:  # calibrate_shape needs three frames seen: do not track the start for nothing
@@ -302,8 +302,8 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     unknown = sorted({n for g in groups for n in g} - set(tracker.body.shape_names))
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
-    fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames),
-                                  spread=float(b.shape_spread), height=height, groups=groups, stride=stride)
+    fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames), spread=float(b.shape_spread), height=height,
+                                  groups=groups, stride=stride, resume=resume)
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)
@@ -346,11 +346,17 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     # threads slowed: they share its interpreter's lock), then the run from the second frame on; each pass reads
     # its first frame itself, while the child starts or the run's first stretch is still to come
     window = _shape_window(cfg, s, capture, start, stop)
+    stride = _shape_stride(cfg, capture)
+    # the run takes the start pass's estimates of its frames but the last (Tracker.calibrate_shape's resume), and
+    # the writer needs only the images of the overlays among them: the pass keeps those, and the run's stretch is
+    # decoded from the pass's last frame (from the second with overlay.mp4, which draws every frame)
+    resume = window >= 2 and stride == 1 and s.filter.start == "backward"
+    run_from = start + window - 1 if resume and not o.video else start + 1
+    head: list = []  # the start pass's batches of the frames before run_from (images only where the writer draws)
     decoder = None
     if decode == "process" and stop - start > 1:
-        stride = _shape_stride(cfg, capture)
         first = [(start + stride, start + window, stride)] if window else []  # the start pass's frames but its first
-        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=first + [(start + 1, stop)])
+        decoder = ProcessFrames(capture, masks=True, reduce=reduce, ranges=first + [(max(run_from, start + 1), stop)])
     try:
         # the calibration check (mocap_torch.calibcheck): do the first second's silhouettes agree in 3D? warns, never fails
         calib_check = None
@@ -367,7 +373,9 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             shape_frames = itertools.chain(
                 capture.frames(start=start, stop=start + 1, device=device, masks=True, reduce=reduce), (_on(b, device) for b in decoder)
             )  # fmt: skip
-        shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce, shape_frames)
+            if run_from > start + 1:
+                shape_frames = _keeping(shape_frames, head, run_from, writer.draws)
+        shape_record = _body_shape(cfg, tracker, capture, start, stop, device, out, reduce, shape_frames, resume)
         t_shape = time.perf_counter() - t_shape
     except BaseException:
         if decoder is not None:
@@ -383,9 +391,15 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
     bar = tqdm(total=stop - start, desc="tracking", unit="frame", disable=not o.progress, file=sys.stderr)
     t_begin = time.perf_counter()
     interrupted = False
+    taken = 0  # frames whose estimates the start pass made (Tracker.start_frames)
     try:
         if decode == "process":
-            first = capture.frames(start=start, stop=start + 1, device=device, masks=True, reduce=reduce)
+            if decoder is None or run_from == start + 1:
+                first = capture.frames(start=start, stop=start + 1, device=device, masks=True, reduce=reduce)
+            elif all(b.index in tracker.start_frames for b in head) and len(head) == run_from - start:
+                first = head  # the start pass's estimates: their images only for the overlays
+            else:  # the start pass kept no estimates (too few frames seen to fit): those frames are read here
+                first = capture.frames(start=start, stop=run_from, device=device, masks=True, reduce=reduce)
             stream = itertools.chain(first, (_on(b, device) for b in decoder) if decoder is not None else ())
         else:
             stream = capture.frames(start=start, stop=stop, device=device, masks=True, reduce=reduce)
@@ -396,6 +410,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             for name, why in batch.dropped:
                 per = skipped.setdefault(name, {})
                 per[why] = per.get(why, 0) + 1
+            taken += batch.index in tracker.start_frames
+            tracked = batch.index not in tracker.start_frames
             f = tracker.step(batch.images, batch.masks, batch.present, batch.index, (n for n, _ in batch.dropped))
             guard.check()
             for k, v in f.timings.items():
@@ -410,7 +426,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 t_stage["checkpoints"] += time.perf_counter() - t3
             bar.update(1)
             t_wait = time.perf_counter()
-            t_done.append(t_wait)
+            if tracked:  # fps_steady: the frames tracked here
+                t_done.append(t_wait)
             if len(t_done) == STEADY_AFTER:  # the stage times from here on are the steady state's
                 at_steady = {**t_stage, **{f"likelihood.{k}": v for k, v in lik.timings.items()}}
             bar.set_postfix(fps=f"{len(frames) / max(t_wait - t_begin, 1e-9):.1f}", fit=f"{f.fit:.2f}")
@@ -444,7 +461,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             writer.trajectory(J, start, "trajectory_raw.trc")
     finally:
         writer.close_video()
-    elapsed = time.perf_counter() - t_begin
+    elapsed = time.perf_counter() - t_begin + (t_shape if taken else 0.0)  # with the start pass that tracked them
     for k, v in lik.timings.items():
         t_stage[f"likelihood.{k}"] = v
     writer.results(sm.joints, frames, sm.status)
@@ -483,6 +500,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
         "stage_s": t_stage,
         "stage_s_steady": {k: v - at_steady[k] for k, v in t_stage.items() if k in at_steady} if at_steady else None,
         "steady_frames": max(len(t_done) - STEADY_AFTER, 0),
+        "start_frames_taken": taken,
         "config_hash": config_hash(cfg),
         "complete": not interrupted,
         "calibration_check": calib_check,
@@ -553,6 +571,15 @@ def _skipped_text(skipped: dict, frames: int) -> str:
         why = ", ".join(f"{d[r]} {r}" for r in ("missing", "blank", "unreadable") if d.get(r))
         parts.append(f"{name} for {d['frames']} of {frames} frames ({why})")
     return "cameras skipped: " + "; ".join(parts)
+
+
+def _keeping(batches, kept: list, stop: int, draws):
+    """``batches`` as they come, each one before frame ``stop`` kept in ``kept`` too: its images and masks only
+    where the writer ``draws(k)`` the ``k``-th frame of the run."""
+    for k, b in enumerate(batches):
+        if b.index < stop:
+            kept.append(b if draws(k) else b._replace(images=None, masks=None))
+        yield b
 
 
 def _on(batch, device):

@@ -125,6 +125,7 @@ class Tracker:
         self._last_joints: torch.Tensor | None = None  # the previous estimate's joints: which detection is the subject
         self._person_views = -1
         self._kept: dict[int, FrameMaps] = {}  # the start pass's maps, by frame index, for the run's own pass over those frames
+        self.start_frames: dict[int, TrackedFrame] = {}  # the start pass's estimates that the run takes as they are (resume)
         self.frames = 0
 
     @classmethod
@@ -222,7 +223,7 @@ class Tracker:
         self._last_joints = None
         self.frames = 0
 
-    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", stride: int = 1, **fit) -> ShapeFit | None:
+    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", stride: int = 1, resume: bool = False, **fit) -> ShapeFit | None:
         """The subject's proportions from the first frames: tracks ``batches`` (frame batches of the
         capture's start), fits the body's shape to ``frames`` of them spread over it, takes it, and resets.
 
@@ -243,15 +244,24 @@ class Tracker:
         and the next :meth:`step` (the first batch again) starts from the estimate at the
         first instead of a search.
 
+        ``resume`` (with ``start="backward"``, every frame: ``stride`` 1): the run takes the pass back's
+        estimates of the batches but the last as they are (:attr:`start_frames`, in the fitted body), and
+        every filter goes on from the pass forward's state before the last batch, which the run tracks
+        again in the fitted body: the run's :meth:`step` over those frames, in order, tracks only the last.
+
         ``stride``: the batches are every ``stride``-th frame of the capture (``body.shape_rate``):
         the filter steps as far as at that rate while it tracks them, there and back.
         """
+        self._check_resume(resume, stride)
         seen, every, indices = [], [], []
         backward = self.filter.settings.start == "backward"
+        before = None  # with resume: the state before the latest batch
         unit = self.filter.step_size  # the fit's pose moves: a frame's step at the capture's own rate
         with self._at_stride(stride):
             for b in batches:
                 maps = self.maps(b.images, b.masks, b.present, getattr(b, "index", None))
+                if resume and backward:
+                    before = self._state()
                 res = self.filter.step(maps)
                 if backward:
                     every.append(maps)
@@ -268,10 +278,13 @@ class Tracker:
             result.height = sized
             result.frames = tuple(int(seen[i][2]) for i in pick)
             self.body.set_shape(result.shape)
-            start = self._track_back(every) if backward else None  # from the pass's last state, in the fitted body
-        self.reset(start)
-        self._keep(indices, every)
+            start = self._track_back(every, indices if before is not None else None) if backward else None  # from the pass's last state, in the fitted body
+        self._go_on(start, indices, every, before)
         return result
+
+    def _check_resume(self, resume: bool, stride: int) -> None:
+        if resume and int(stride) != 1:
+            raise ValueError(f"resume takes the start pass's estimates of every frame: stride must be 1, got {stride}")
 
     def _at_stride(self, stride: int):
         """The filter at the rate of every ``stride``-th frame (:meth:`~mocap_torch.filter.FactoredFilter.at_rate`), for a start pass."""
@@ -279,24 +292,46 @@ class Tracker:
             raise ValueError(f"stride must be >= 1, got {stride}")
         return self.filter.at_rate(self.filter.fps / int(stride)) if int(stride) > 1 else contextlib.nullcontext()
 
-    def start_pass(self, batches, stride: int = 1) -> bool:
+    def start_pass(self, batches, stride: int = 1, resume: bool = False) -> bool:
         """The filter's ``start="backward"`` for a body whose shape is known (``body.shape=FILE``): tracks
         ``batches`` (the capture's first frames) forwards and back to the first, as :meth:`calibrate_shape`
         does without the fit, so that the next :meth:`step` (the first batch again) starts from the
         estimate there instead of a search. Returns whether it did (False: ``start="search"``, or fewer
-        than two batches; the next step searches). ``stride``: as :meth:`calibrate_shape`'s."""
+        than two batches; the next step searches). ``stride``, ``resume``: as :meth:`calibrate_shape`'s."""
+        self._check_resume(resume, stride)
         if self.filter.settings.start != "backward":
             return False
         every, indices = [], []
+        before = None
         with self._at_stride(stride):
             for b in batches:
                 every.append(self.maps(b.images, b.masks, b.present, getattr(b, "index", None)))
                 indices.append(getattr(b, "index", None))
+                if resume:
+                    before = self._state()
                 self.filter.step(every[-1])
-            start = self._track_back(every)
-        self.reset(start)
-        self._keep(indices, every)
+            start = self._track_back(every, indices if before is not None else None)
+        self._go_on(start, indices, every, before)
         return start is not None
+
+    def _state(self) -> tuple:
+        """The filter's :meth:`~mocap_torch.filter.FactoredFilter.state` and the estimate's joints, for :meth:`_go_on`."""
+        return self.filter.state(), self._last_joints
+
+    def _go_on(self, start, indices: list, maps: list, before) -> None:
+        """After a start pass: the next :meth:`step` starts from ``start`` (the pass back's estimate at the
+        first frame; None: a search) or, where the pass back kept its estimates (:attr:`start_frames`),
+        every filter goes on from ``before`` (the pass forward's state before the last frame)."""
+        if start is None or before is None or not self.start_frames:
+            self.start_frames = {}
+            self.reset(start)
+            self._keep(indices, maps)
+            return
+        state, self._last_joints = before
+        for f in self.filters:
+            f.restore(state)
+        self.frames = 0
+        self._keep(indices[-1:], maps[-1:])
 
     def _keep(self, indices: list, maps: list) -> None:
         """Keep the start pass's ``maps`` of the frames ``indices`` for :meth:`step` (the run tracks those frames
@@ -305,14 +340,20 @@ class Tracker:
         if self.person is None:
             self._kept = {int(i): m for i, m in zip(indices, maps) if i is not None}
 
-    def _track_back(self, every: list) -> torch.Tensor | None:
+    def _track_back(self, every: list, indices: list | None = None) -> torch.Tensor | None:
         """From the filter's state at the last of the frames' maps ``every``, tracked back frame by frame to the
-        first: the estimate there (None for fewer than two frames)."""
+        first: the estimate there (None for fewer than two frames). With the frames' ``indices``, each
+        estimate is kept in :attr:`start_frames` (all of them or, with an index missing, none)."""
         start = None
         self.filter.history.clear()
         self.filter.backward = True
-        for maps in reversed(every[:-1]):
-            start = self.filter.step(maps).pose
+        keep = indices is not None and None not in indices
+        self.start_frames = {}
+        for k in range(len(every) - 2, -1, -1):
+            res = self.filter.step(every[k])
+            start = res.pose
+            if keep:
+                self.start_frames[int(indices[k])] = self._frame(res, self.filter.stages, int(indices[k]), 0.0)
         return start
 
     def _measure_height(self, poses: torch.Tensor, maps: list, mode: str) -> tuple[torch.Tensor, dict]:
@@ -341,7 +382,14 @@ class Tracker:
         return poses, record
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
-        """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras."""
+        """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras.
+
+        A frame the start pass estimated for the run to take (:attr:`start_frames`) is returned as it was,
+        without timings (its seconds were the start pass's); its images are not looked at, and may be None."""
+        done = None if index is None else self.start_frames.pop(int(index), None)
+        if done is not None:
+            self.frames += 1
+            return dataclasses.replace(done, cameras_skipped=tuple(skipped), timings={})
         t0 = time.perf_counter()
         kept = None if index is None else self._kept.pop(int(index), None)
         maps = kept if kept is not None else self.maps(images, masks, present, index)
@@ -353,6 +401,12 @@ class Tracker:
             for r, _ in results:
                 summed.update(r.timings)
             res = dataclasses.replace(res, timings=dict(summed))
+        out = self._frame(res, stages, index, t1 - t0, skipped)
+        self.frames += 1
+        return out
+
+    def _frame(self, res, stages, index: int | None, observations: float, skipped=()) -> TrackedFrame:
+        """The :class:`TrackedFrame` of a filter's result ``res`` and its ``stages`` (``observations``: the maps' seconds)."""
         pose = res.pose
         joints = self.body.joints(pose[None])[0]
         flag = "reinit" if res.reinitialised else ("unseen" if res.seen < 2 else ("weak" if res.fit < self.filter.settings.lost_fit else "ok"))
@@ -360,12 +414,10 @@ class Tracker:
         if self._owners is None:
             self._owners = joint_factors(self.body)
         spread = factor_spread(self.body, stages, self._owners, self.likelihood.native)  # the particles' spread per joint, cm (of the filter kept)
-        timings = {"observations": t1 - t0, **res.timings, "spread": time.perf_counter() - t2}
+        timings = {"observations": observations, **res.timings, "spread": time.perf_counter() - t2}
         # the next frame's detections must agree with this estimate, unless too few cameras saw it
         self._last_joints = None if flag == "unseen" else joints.detach()
-        out = TrackedFrame(
+        return TrackedFrame(
             self.frames if index is None else int(index), pose.cpu(), joints.cpu(), res.fit, res.ess, res.seen,
             res.reinitialised, res.turned, flag, tuple(skipped), timings, self._person_views, spread.cpu(),
         )  # fmt: skip
-        self.frames += 1
-        return out

@@ -57,6 +57,28 @@ def test_same_seed_same_trajectory(world):
     assert not torch.equal(a, c)
 
 
+def test_a_restored_state_goes_on_as_the_filter_would_have(world):
+    """FactoredFilter.state / restore: a filter (or another of the same body) restored to the state after
+    frame k and given frame k+1 with the same random draws tracks it to the bit as the filter did then;
+    what it steps on afterwards does not change the state taken."""
+    body, cams, truth, maps = world
+    a = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=30), 30.0, seed=3)
+    for m in maps[:6]:
+        a.step(m)
+    state, draws = a.state(), a.generator.get_state()
+    want = [a.step(m).pose for m in maps[6:9]]
+    for m in maps[12:15]:  # elsewhere, and backwards: none of it is kept in the state taken
+        a.backward = True
+        a.step(m)
+    b = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=30), 30.0, seed=9)
+    for f in (a, b):
+        f.restore(state)
+        f.generator.set_state(draws)
+        got = [f.step(m).pose for m in maps[6:9]]
+        assert all(torch.equal(g, w) for g, w in zip(got, want))
+        assert not f.backward and len(f.history) == len(a.history)
+
+
 def test_static_diffusion_grid_inside_limits():
     body = load_body("paper8")
     sd = StaticDiffusion(particles=200, points=10)

@@ -284,6 +284,61 @@ def test_the_shape_pass_hands_the_start_on(scene, start):
     assert 0 not in tracker._kept and len(tracker._kept) == 19  # used once, then let go
 
 
+def test_the_run_takes_the_start_pass_estimates(scene):
+    """Tracker.calibrate_shape(resume=True): the pass back's estimates of the frames but the last are the
+    run's (the first is the pose a pass without resume hands on), and the filter goes on from the pass
+    forward's state before the last frame, in the fitted body: the run's steps over those frames return
+    the estimates as they are, and the last frame is tracked from that state."""
+    import torch
+
+    from mocap_torch.capture import load_capture
+    from mocap_torch.tracker import Tracker
+
+    capture = load_capture(scene)
+    cfg = _cfg(f"capture.path={scene}", "filter.start=backward")
+    make = lambda: Tracker.from_config(cfg, capture, background=capture.background())  # noqa: E731
+    frames = lambda stop: capture.frames(start=0, stop=stop, masks=True)  # noqa: E731
+    plain, resumed = make(), make()
+    assert plain.calibrate_shape(frames(20), frames=4) is not None
+    fit = resumed.calibrate_shape(frames(20), frames=4, resume=True)
+    assert fit is not None and resumed.body.shape == plain.body.shape
+    assert sorted(resumed.start_frames) == list(range(19)) and not plain.start_frames
+    assert torch.equal(resumed.start_frames[0].pose, plain.filter.start_pose.cpu())
+    forward = make()  # the pass forward alone, over the frames before the last
+    for b in frames(19):
+        forward.step(b.images, b.masks, b.present, b.index)
+    assert torch.equal(resumed.filter.particles, forward.filter.particles) and resumed.filter.start_pose is None
+    assert sorted(resumed._kept) == [19]
+    taken = dict(resumed.start_frames)
+    for b in frames(20):
+        f = resumed.step(None if b.index < 19 else b.images, b.masks, b.present, b.index)
+        if b.index < 19:
+            assert f.timings == {} and torch.equal(f.pose, taken[b.index].pose) and f.index == b.index
+        else:
+            assert f.timings and not f.reinitialised and not resumed.start_frames and not resumed._kept
+    assert resumed.frames == 20
+    with pytest.raises(ValueError, match="stride must be 1"):
+        make().calibrate_shape(frames(20), resume=True, stride=2)
+
+
+def test_a_run_without_the_start_frames_images_tracks_as_one_with_them(scene, tmp_path):
+    """mocap-track takes the start pass's estimates; without overlay.mp4 it decodes only the overlays'
+    images of those frames again, and the decoding process goes on from the pass's last frame: the
+    trajectory is the same to the bit as a run that draws every frame, and so are its overlays' frames."""
+    runs = {}
+    for video in ("true", "false"):
+        out = tmp_path / video
+        run(_cfg(f"capture.path={scene}", "output.progress=false", "output.overlay_every=20", f"output.video={video}", "body.shape_seconds=1"), out)
+        runs[video] = out
+        info = json.loads((out / "run.json").read_text())
+        assert info["start_frames_taken"] == 29 and info["steady_frames"] == FRAMES - 29 - 10, info
+        assert sorted(p.name for p in (out / "overlays").iterdir()) == ["frame_000000.png", "frame_000020.png", "frame_000040.png"]
+    assert (runs["true"] / "trajectory.trc").read_bytes() == (runs["false"] / "trajectory.trc").read_bytes()
+    assert (runs["true"] / "states.csv").read_text() == (runs["false"] / "states.csv").read_text()
+    for name in ("frame_000000.png", "frame_000020.png"):
+        assert (runs["true"] / "overlays" / name).read_bytes() == (runs["false"] / "overlays" / name).read_bytes()
+
+
 def test_the_ensemble_keeps_the_estimate_that_fits_best(scene):
     """``filter.ensemble=3``: three filters, each its own draws, track the same frames from the same start;
     each frame's result is the pose of the one whose estimate fits the silhouettes best, and its

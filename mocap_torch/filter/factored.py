@@ -392,6 +392,19 @@ class FactoredFilter:
         finally:
             self.fps, self.step_size = kept
 
+    def state(self) -> dict:
+        """What the next :meth:`step` starts from (particles, weights, past estimates, counters), for
+        :meth:`restore`; the random streams are not part of it and go on."""
+        keys = ("particles", "log_w", "stages", "start_pose", "_low_fit", "_since_turn", "_since_search", "backward")
+        return {"history": list(self.history), **{k: getattr(self, k) for k in keys}}
+
+    def restore(self, state: dict) -> None:
+        """Go on from a :meth:`state` (of this filter or another of the same body): the next :meth:`step`
+        starts where the one after it would have. The hull's feet are found anew."""
+        for k, v in state.items():
+            setattr(self, k, list(v) if k == "history" else v)
+        self._feet_kept = None
+
     def reset(self, pose: torch.Tensor) -> None:
         """Start from ``pose (D,)``: every particle there, equal weights."""
         self.particles, self.log_w = self._set_at(pose)

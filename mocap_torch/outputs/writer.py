@@ -76,8 +76,13 @@ class RunWriter:
         self._next_checkpoint = time.perf_counter() + self.checkpoint_s
         self.checkpoints = 0
 
+    def draws(self, k: int) -> bool:
+        """Whether :meth:`frame` draws on the images of the run's ``k``-th frame (counted from 0)."""
+        return self._video or bool(self.every and k % self.every == 0)
+
     def frame(self, images, cameras, index: int, pose) -> None:
-        """The overlays of one tracked frame (capture frame ``index``, ``images (V, C, H, W)`` at the input size)."""
+        """The overlays of one tracked frame (capture frame ``index``, ``images (V, C, H, W)`` at the input size;
+        None where :meth:`draws` says no)."""
         if self._video:
             if self.video is None:
                 self.video = VideoWriter(self.folder / "overlay.mp4", self.fps, self.video_scale)
