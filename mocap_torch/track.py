@@ -410,8 +410,8 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
             for name, why in batch.dropped:
                 per = skipped.setdefault(name, {})
                 per[why] = per.get(why, 0) + 1
-            taken += batch.index in tracker.start_frames
-            tracked = batch.index not in tracker.start_frames
+            from_start = batch.index in tracker.start_frames  # estimated by the start pass: not tracked here
+            taken += from_start
             f = tracker.step(batch.images, batch.masks, batch.present, batch.index, (n for n, _ in batch.dropped))
             guard.check()
             for k, v in f.timings.items():
@@ -426,7 +426,7 @@ def _track(cfg, s: TrackSettings, capture, path: Path, out: Path, device, guard:
                 t_stage["checkpoints"] += time.perf_counter() - t3
             bar.update(1)
             t_wait = time.perf_counter()
-            if tracked:  # fps_steady: the frames tracked here
+            if not from_start:  # fps_steady: the frames tracked here
                 t_done.append(t_wait)
             if len(t_done) == STEADY_AFTER:  # the stage times from here on are the steady state's
                 at_steady = {**t_stage, **{f"likelihood.{k}": v for k, v in lik.timings.items()}}

@@ -129,6 +129,7 @@ class ProcessFrames:
             self._jobs.put((str(capture.root), ranges, want_masks, self.images, self.masks, reduce))
         else:
             ctx = torch.multiprocessing.get_context("spawn")
+            self._jobs = None
             self.free, self.ready = ctx.Queue(), ctx.Queue()
             self.proc = ctx.Process(
                 target=_child,
@@ -202,7 +203,7 @@ class ProcessFrames:
         if self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(timeout=2.0)
-        for q in (self.free, self.ready, *([self._jobs] if hasattr(self, "_jobs") else [])):
+        for q in (self.free, self.ready, *([self._jobs] if self._jobs is not None else [])):
             q.cancel_join_thread()  # nothing left in them matters
             q.close()
 
