@@ -211,6 +211,31 @@ def test_a_subject_tracked_facing_the_wrong_way_is_turned_around(world, turn_eve
         assert err.min() > 90.0, err
 
 
+@pytest.mark.parametrize("persist", [1, 3])
+def test_a_step_backwards_misread_for_two_frames_turns_the_subject_only_at_once(world, persist):
+    """O's rule (``turn_every=0``: it turns outright) on a walk tracked facing the right way, whose
+    displacement reads backwards for two frames (the outputs ``lag`` frames back moved 0.5 m ahead, as
+    a side step read through the estimate's jitter may): acting at once (``turn_persist=1``) it turns the
+    subject around; waiting for three frames in a row (``turn_persist=3``) it never does."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, turn_every=0, turn_persist=persist)
+    filt.reset(truth[0])
+    for m in maps[1:10]:
+        assert not filt.step(m).turned
+    lag, (tx, ty, _) = filt.settings.orientation_lag, body.position_dofs
+    h = float(truth[9, body.heading_dof])
+    for k in (-1 - lag, -lag):  # the next two steps' displacements start there
+        filt.history[k] = filt.history[k].clone()
+        filt.history[k][tx] += 0.5 * np.cos(h)
+        filt.history[k][ty] += 0.5 * np.sin(h)
+    turned = [filt.step(m).turned for m in maps[10:16]]
+    if persist == 1:
+        assert turned[0], turned
+    else:
+        assert not any(turned), turned
+        assert float(_heading_error_deg(body, filt.history[-1][None], truth[15:16]).max()) < 45.0
+
+
 def test_the_search_offers_the_best_pose_facing_the_other_way(world):
     """initial_poses: the search's best pose, and the best ones a quarter, a half and three quarters of a turn from it.
 

@@ -22,6 +22,7 @@ body:
 filter:
   limb_search: 0
   refine: none
+  turn_persist: 1  # O's rule at once, as when the README's tables of this experiment were measured
 
 hydra:
   sweep:

@@ -107,6 +107,11 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every`` and ``search_every``.
+        turn_persist: O's rule and the periodic test above act only once their condition (facing away
+            from the travel; moving along the front-back axis) has held this many frames in a row:
+            a side step read through the estimate's jitter looks like a step backwards for a frame
+            or two, and O then turned a subject facing the right way around (see the README).
+            1: at once, as before.
         search_every: every this many frames (0: never), with at least two cameras seeing the
             subject, the frame is also filtered from a search for the subject anew (the search of a
             re-initialisation, its best pose walked ``init_passes`` times), and that set is kept when
@@ -155,6 +160,7 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
+    turn_persist: int = 3
     search_every: int = 0
     start: str = "backward"
     ensemble: int = 1
@@ -183,7 +189,7 @@ class FilterSettings:
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"{k} must be an integer >= 0, got {v!r}")
-        for k in ("orientation_lag", "lost_frames", "init_passes", "ensemble"):
+        for k in ("orientation_lag", "lost_frames", "init_passes", "ensemble", "turn_persist"):
             check_positive(getattr(self, k), k, integer=True)
         for k in ("turn_speed", "init_grid"):
             check_positive(getattr(self, k), k)
@@ -374,6 +380,7 @@ class FactoredFilter:
         self.stages: list[tuple[int, torch.Tensor, torch.Tensor]] = []  # last frame's last pass: (factor, particles, log weights) per weighting
         self._low_fit = 0
         self._since_turn = 0  # frames since the last turned hypothesis (turn_every)
+        self._away_for = self._along_for = 0  # frames in a row facing away from the travel, moving along the front-back axis (turn_persist)
         self._since_search = 0  # frames since the last search hypothesis (search_every)
         self.backward = False  # frames come in reverse order (Tracker.calibrate_shape): O's displacement is turned round
         self.start_pose: torch.Tensor | None = None  # a pose that takes the next search's place (forget)
@@ -395,7 +402,7 @@ class FactoredFilter:
     def state(self) -> dict:
         """What the next :meth:`step` starts from (particles, weights, past estimates, counters), for
         :meth:`restore`; the random streams are not part of it and go on."""
-        keys = ("particles", "log_w", "stages", "start_pose", "_low_fit", "_since_turn", "_since_search", "backward")
+        keys = ("particles", "log_w", "stages", "start_pose", "_low_fit", "_since_turn", "_since_search", "_away_for", "_along_for", "backward")
         return {"history": list(self.history), **{k: getattr(self, k) for k in keys}}
 
     def restore(self, state: dict) -> None:
@@ -483,6 +490,7 @@ class FactoredFilter:
         self.start_pose = start_pose
         self.history.clear()
         self._low_fit = self._since_turn = self._since_search = 0
+        self._away_for = self._along_for = 0
         self.backward = False
 
     # ------------------------------------------------------------ one frame
@@ -574,6 +582,7 @@ class FactoredFilter:
             self.history.clear()
             self._low_fit = 0
             self._since_turn = self._since_search = 0
+            self._away_for = self._along_for = 0
             reinit = True
             timings["init"] = time.perf_counter() - t0
 
@@ -599,6 +608,9 @@ class FactoredFilter:
                     away = abs(float(off)) > math.radians(120)
                     # moving along the body's front-back axis: then O tells the front from the back
                     moving = abs(math.cos(float(off))) > math.cos(math.pi / 4)
+            self._away_for = self._away_for + 1 if away else 0
+            self._along_for = self._along_for + 1 if moving else 0
+            away, moving = self._away_for >= cfg.turn_persist, self._along_for >= cfg.turn_persist
             self._since_turn += 1
             # the periodic test only while the subject moves forwards or backwards (with O): standing
             # or stepping sideways, O scores both headings alike and the silhouettes decide alone
@@ -632,6 +644,8 @@ class FactoredFilter:
                 best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned, searched)
         _, pose, q, lw, self.stages, turned, searched = best
         flipped = flipped or turned
+        if flipped:  # the travel is judged against the new heading from here
+            self._away_for = self._along_for = 0
         if searched == "periodic":  # the search's set won: the frame is a re-initialisation
             reinit = True
             self.history.clear()
