@@ -31,6 +31,7 @@ from mocap_torch.observe.distance import _METHODS as DIST
 from mocap_torch.observe.edges import _edges
 from mocap_torch.observe.morphology import _clean
 from mocap_torch.observe.resize import processing_size, resize_images, resize_masks
+from mocap_torch.scores import native
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sequenceB_1"
 
@@ -105,7 +106,7 @@ def bench(device, scale: float, repeats: int, slow: bool) -> tuple[list[tuple[st
         img = resize_images(images, (w, h))
         bgs = resize_images(bg, (w, h))
         sil = resize_masks(masks, (w, h))
-        edges = _edges(img, sil, "sobel", "near_silhouette", 0.05, 6)
+        edges = _edges(img, sil, "sobel", "near_silhouette", 0.05, 6, use_native=False)
         fg = _foreground(img, bgs, 0.1, "difference", (0.5, 0.95), 0.05)
         fns: dict = {}
         add = fns.__setitem__
@@ -115,6 +116,8 @@ def bench(device, scale: float, repeats: int, slow: bool) -> tuple[list[tuple[st
         add("background: difference", lambda: _foreground(img, bgs, 0.1, "difference", (0.5, 0.95), 0.05))
         add("background: shadow", lambda: _foreground(img, bgs, 0.1, "shadow", (0.5, 0.95), 0.05))
         add("clean-up 3x3: slices (ours)", lambda: _clean(fg, 3))
+        if device.type == "cpu" and native.available():
+            add("background: difference + clean-up 3x3, C library", lambda: native.plate_silhouette_native(img, bgs, 0.1, 3))
         fgf = fg.float()
 
         def pool_clean(m):
@@ -129,7 +132,9 @@ def bench(device, scale: float, repeats: int, slow: bool) -> tuple[list[tuple[st
         add("clean-up 3x3: kornia.morphology", lambda: kornia.morphology.closing(kornia.morphology.opening(fgf, kern), kern))
         for method in ("sobel", "canny"):
             for mode in ("image", "near_silhouette"):
-                add(f"edges: {method}, {mode}", lambda method=method, mode=mode: _edges(img, sil, method, mode, 0.05, 6))
+                add(f"edges: {method}, {mode}", lambda method=method, mode=mode: _edges(img, sil, method, mode, 0.05, 6, use_native=False))
+        if device.type == "cpu" and native.available():
+            add("edges: sobel, near_silhouette, C library", lambda: _edges(img, sil, "sobel", "near_silhouette", 0.05, 6))
         add("edges: silhouette boundary", lambda: _edges(img, sil, "sobel", "silhouette", 0.05, 6))
         for method in DIST:
             if method == "kornia" and not slow and factor == 1 and device.type == "cpu":

@@ -322,6 +322,69 @@ def test_native_block_mean_is_the_numpy_one(shape, k, monkeypatch):
     assert np.array_equal(got, ref)
 
 
+def _plate_frame(C: int, case: str, seed: int = 0, H: int = 61, W: int = 83):
+    """A textured plate and a frame of two cameras with a textured subject on it and a noise speck: ``case``
+    "middle" (the tensor path's box around the silhouette; camera 1's subject two ramps), "border" (the subject cut by
+    the left and top borders), "large" (most of the image: no box) or "empty" (nobody)."""
+    g = torch.Generator().manual_seed(seed)
+    smooth = lambda x: torch.nn.functional.avg_pool2d(x, 5, 1, 2, count_include_pad=False)  # noqa: E731
+    bg = smooth(torch.rand(2, C, H, W, generator=g)).clamp(0, 1)
+    yy, xx = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    body = {
+        "middle": ((yy - 30) / 18.0) ** 2 + ((xx - 40) / 9.0) ** 2 < 1,
+        "border": (((yy - 5) / 20.0) ** 2 + ((xx - 3) / 12.0) ** 2 < 1) | ((yy > 40) & (xx < 6)),
+        "large": (yy > 2) & (yy < H - 2) & (xx > 3) & (xx < W - 1),
+        "empty": torch.zeros(H, W, dtype=torch.bool),
+    }[case]
+    subject = (0.35 + 0.6 * torch.rand(2, C, H, W, generator=g)).clamp(0, 1)
+    if case == "middle":  # camera 1's subject ramps along x, then along y: plateaus of equal magnitude, whose first pixel is a ridge
+        subject[1] = torch.where(yy < 30, 0.25 + (xx % 8) / 16, 0.25 + (yy % 8) / 16).to(subject.dtype)  # exact in float32: exact ties
+    images = torch.where(body, subject, bg + 0.04 * torch.randn(2, C, H, W, generator=g)).clamp(0, 1)
+    images[0, :, 7, 70] = 1.0 - bg[0, :, 7, 70]  # a speck the clean-up removes
+    return images.contiguous(), bg.contiguous()
+
+
+def _no_native(monkeypatch):
+    monkeypatch.setattr(native, "_tried", True)
+    monkeypatch.setattr(native, "_lib", None)
+
+
+@needs_native
+@pytest.mark.parametrize("C", [1, 3])
+@pytest.mark.parametrize("case", ["middle", "border", "large", "empty"])
+def test_native_observations_are_the_tensor_paths(C, case, monkeypatch):
+    """The silhouettes from a plate (difference, clean-up) and the Sobel edges near them, in C: the same
+    booleans as the tensor path, and so the same observations, whether or not that path crops a box."""
+    from mocap_torch.observe import observe
+
+    images, bg = _plate_frame(C, case, seed=C)
+    settings = [dict(scale=1.0), dict(scale=1.0, morph_kernel=5, band=3, threshold=0.15, edge_threshold=0.03), dict(scale=1.0, morph_kernel=1, band=0)]
+    got = [observe(images, background=bg, **kw) for kw in settings]
+    _no_native(monkeypatch)
+    for kw, o in zip(settings, got):
+        ref = observe(images, background=bg, **kw)
+        for name in ("silhouette", "edges", "distance", "silhouette_area"):
+            assert torch.equal(getattr(o, name), getattr(ref, name)), (kw, name)
+    if case == "empty":
+        assert not got[0].silhouette.any()
+    else:  # the case holds what it says: a subject, edges inside it, and its boundary
+        assert got[0].silhouette.sum() > 50 and got[0].edges.sum() > 20
+
+
+@needs_native
+@pytest.mark.parametrize("C", [1, 3])
+def test_native_sobel_edges_take_any_silhouette(C, monkeypatch):
+    """Edges near given masks (not from a plate): soft masks read as the tensor path reads them, and the
+    other silhouettes' edges left to it."""
+    from mocap_torch.observe.edges import _edges
+
+    images, _ = _plate_frame(C, "middle", seed=5)
+    masks = torch.nn.functional.avg_pool2d(_plate_frame(1, "border", seed=6)[0], 3, 1, 1)  # soft values around 0.5
+    got = _edges(images, masks, "sobel", "near_silhouette", 0.04, 5)
+    _no_native(monkeypatch)
+    assert torch.equal(got, _edges(images, masks, "sobel", "near_silhouette", 0.04, 5))
+
+
 # ------------------------------------------------------------------ inductor's instruction-set check, remembered (mocap_torch.scores.isa)
 
 

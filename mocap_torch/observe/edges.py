@@ -97,13 +97,18 @@ def _canny_edges(grey: torch.Tensor, threshold: float) -> torch.Tensor:
 
 
 def _edges(
-    images: torch.Tensor, silhouette: torch.Tensor | None, method: str, edges: str, threshold: float, band: int
+    images: torch.Tensor, silhouette: torch.Tensor | None, method: str, edges: str, threshold: float, band: int, use_native: bool = True
 ) -> torch.Tensor:
-    """Bool ``(V, 1, H, W)``; no checks."""
+    """Bool ``(V, 1, H, W)``; no checks. ``use_native=False``: the tensor path even where the C library could compute them."""
     if edges == "silhouette":
         return mask_boundary(silhouette)
     if edges == "near_silhouette":
         sil = as_bool_masks(silhouette)
+        if method == "sobel" and use_native:
+            from ..scores import native  # the C library of the lattice kernel: on the CPU, the same booleans, several times faster
+
+            if native.supports_images(images):
+                return native.sobel_near_native(images, sil, threshold, band)
         # only edges near the silhouette are kept: computed on the box around it with band + 2 px more (one
         # size for the batch, each image's at its place), where the dilation, the boundary, each pixel's
         # gradient and its neighbours' are those of the whole image: the same edges, a fraction of the work

@@ -373,8 +373,13 @@ def _observe(images: torch.Tensor, masks, background, s: ObserveSettings, person
                 f"background must have shape {(V, C, H, W)} or {(V, C, h, w)}, got {tuple(background.shape)}"
             )
         bg = resize_images(background.to(images.device), (w, h))
-        fg = _foreground(img, bg, s.threshold, s.background_method, s.shadow_range, s.chroma_threshold)
-        sil = _clean(fg, s.morph_kernel)
+        from ..scores import native  # the C library of the lattice kernel: on the CPU, the same booleans, several times faster
+
+        if s.background_method == "difference" and bg.dtype == img.dtype and native.supports_images(img):
+            sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel)
+        else:
+            fg = _foreground(img, bg, s.threshold, s.background_method, s.shadow_range, s.chroma_threshold)
+            sil = _clean(fg, s.morph_kernel)
         if source == "auto" and person is not None:
             sil = combine_person(sil, _person_masks(person, None, img, (w, h)), person_found, s.person_band)
     elif person is not None:  # auto without masks or plate
@@ -405,8 +410,13 @@ class ObservationModel(nn.Module):
             processing size and device. Set a new one with :meth:`set_background`.
 
     The defaults (scale 0.5, Sobel edges near the silhouette, the exact
-    truncated "fast" distance, 30 px) cost about 5 ms per frame of four
-    640x480 cameras on the project's 2-core CPUs (``scripts/bench_observe.py``).
+    truncated "fast" distance, 30 px) cost about 4 ms per frame of four
+    640x480 cameras on the project's 2-core CPUs with a background plate
+    (``scripts/bench_observe.py``): on the CPU the silhouettes from the plate
+    and the edges come from the C library of the lattice kernel
+    (:func:`~mocap_torch.scores.native.plate_silhouette_native`,
+    :func:`~mocap_torch.scores.native.sobel_near_native`; the same booleans
+    as the tensor path, which took 8.7 ms for all of it).
 
     Example::
 

@@ -17,15 +17,19 @@ frame, and cost 28.6 ms of a 4,000-particle call on two threads (eager: 75); thi
 full body, four cameras). Its operations come in another order than the tensor path's, so the capsules agree
 with it to float32 rounding, not to the bit (``tests/test_kernel.py``).
 
-The same library holds three image helpers of the CPU path, each checked
+The same library holds five image helpers of the CPU path, each checked
 against its torch or numpy reference (``tests/test_kernel.py``):
 :func:`blur_separable_native`, the refinement's smoothed silhouette (torch's
 one-channel ``conv2d`` took 5-12 ms of a four-camera 320x240 frame, this
 0.7); :func:`squared_distance_native`, the exact truncated distance
 transform of ``observe.distance`` ``"fast"`` (the same integers; 0.8 ms
-against 2.9); and :func:`block_mean_u8_native`, the block means of image
+against 2.9); :func:`block_mean_u8_native`, the block means of image
 files decoded at ``1 / k`` (the same floats; 0.6 ms a 640x480 camera against
-numpy's 2.4).
+numpy's 2.4); and the observation stage's two steps before the distance,
+:func:`plate_silhouette_native` (the silhouettes from a background plate and
+their clean-up) and :func:`sobel_near_native` (the Sobel edges near them), the
+same booleans as the tensor path (0.4 and 0.7 ms a four-camera 320x240 RGB
+frame against 1.9-3.0 and 2.9-4.9 on one thread).
 
 It is compiled on first use with the system's C compiler (``$CC``, else
 ``cc``; about a second), for this CPU (``-march=native``), into
@@ -52,7 +56,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "reach_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "reach_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "supports_images", "plate_silhouette_native", "sobel_near_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +152,10 @@ def _load():
     k = lib.mocap_pose_capsules
     k.restype = ctypes.c_int
     k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p, i, p, p, p]
+    for name in ("mocap_plate_silhouette", "mocap_sobel_near"):
+        getattr(lib, name).restype = ctypes.c_int
+    lib.mocap_plate_silhouette.argtypes = [p, p, p, i, i, i, i, ctypes.c_float, i, i]
+    lib.mocap_sobel_near.argtypes = [p, p, p, i, i, i, i, ctypes.c_float, ctypes.c_float, i, i]
     r = lib.mocap_reach
     r.restype = ctypes.c_int
     r.argtypes = [p, i, i, p, p, p, p, p, p, p, i, p, p, i, p, p, p, p, i, i, ctypes.c_float, i]
@@ -275,6 +283,47 @@ def block_mean_u8_native(arr, k: int):
     rc = lib.mocap_block_mean_u8(a.ctypes.data, out.ctypes.data, H, W, C, int(k))
     if rc != 0:
         raise RuntimeError(f"native block mean failed ({rc})")
+    return out
+
+
+def supports_images(images: torch.Tensor) -> bool:
+    """:func:`plate_silhouette_native` and :func:`sobel_near_native` can take these images: CPU float32, one or three channels."""
+    return images.device.type == "cpu" and images.dtype == torch.float32 and images.ndim == 4 and images.shape[1] in (1, 3) and available()
+
+
+def plate_silhouette_native(images: torch.Tensor, background: torch.Tensor, threshold: float, kernel: int) -> torch.Tensor:
+    """The silhouettes of ``images (V, C, H, W)`` against the plate ``background`` (the same shape), CPU float32:
+    :func:`~mocap_torch.observe.background._foreground` (``"difference"``) then
+    :func:`~mocap_torch.observe.morphology._clean` with a ``kernel`` square, by the C library: the same booleans
+    ``(V, 1, H, W)``."""
+    lib = _required()
+    if kernel < 1 or kernel % 2 == 0:
+        raise ValueError(f"kernel must be a positive odd integer, got {kernel!r}")
+    V, C, H, W = images.shape
+    x, b = images.contiguous(), background.to(torch.float32).contiguous()
+    out = torch.empty((V, 1, H, W), dtype=torch.bool)
+    if out.numel():
+        rc = lib.mocap_plate_silhouette(x.data_ptr(), b.data_ptr(), out.data_ptr(), V, C, H, W, float(threshold), kernel // 2, int(torch.get_num_threads()))
+        if rc != 0:
+            raise RuntimeError(f"native plate silhouette failed ({rc})")
+    return out
+
+
+def sobel_near_native(images: torch.Tensor, silhouette: torch.Tensor, threshold: float, band: int) -> torch.Tensor:
+    """:func:`~mocap_torch.observe.edges._edges` with ``method="sobel"`` and ``edges="near_silhouette"`` for CPU
+    float32 ``images (V, 1|3, H, W)`` and bool ``silhouette (V, 1, H, W)``, by the C library: the same
+    booleans ``(V, 1, H, W)``."""
+    lib = _required()
+    V, C, H, W = images.shape
+    x = images.contiguous()
+    s = silhouette.to(torch.bool).reshape(V, 1, H, W).contiguous()
+    out = torch.empty((V, 1, H, W), dtype=torch.bool)
+    t2 = float(torch.tensor((8.0 * threshold) ** 2, dtype=torch.float32))  # as torch's clamp_min_ rounds it
+    hair = float(torch.tensor(1.0 - 1e-6, dtype=torch.float32))  # as torch's m * (1 - 1e-6) rounds it
+    if out.numel():
+        rc = lib.mocap_sobel_near(x.data_ptr(), s.data_ptr(), out.data_ptr(), V, C, H, W, t2, hair, int(band), int(torch.get_num_threads()))
+        if rc != 0:
+            raise RuntimeError(f"native Sobel edges failed ({rc})")
     return out
 
 

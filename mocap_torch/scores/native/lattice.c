@@ -416,6 +416,190 @@ int mocap_block_mean_u8(const uint8_t *in, float *out, int H, int W, int C, int 
     return 0;
 }
 
+/* ---- the observation stage's silhouettes and edges (mocap_torch.observe), per camera plane (H, W)
+
+   Binary morphology with a (2r + 1) square, pixels outside the image neutral (they never dilate into it and
+   never erode it), as observe.morphology._morph: along each row, then down each column. Exact (booleans). */
+static void morph_rows(const uint8_t *restrict in, uint8_t *restrict out, int H, int W, int r, int dilation) {
+    for (int y = 0; y < H; ++y) {
+        const uint8_t *restrict s = in + (int64_t)y * W;
+        uint8_t *restrict o = out + (int64_t)y * W;
+        for (int x = 0; x < W; ++x) o[x] = s[x];
+        for (int k = 1; k <= r && k < W; ++k) {
+            if (dilation) {
+                for (int x = 0; x < W - k; ++x) o[x] |= s[x + k];
+                for (int x = k; x < W; ++x) o[x] |= s[x - k];
+            } else {
+                for (int x = 0; x < W - k; ++x) o[x] &= s[x + k];
+                for (int x = k; x < W; ++x) o[x] &= s[x - k];
+            }
+        }
+    }
+}
+
+static void morph_cols(const uint8_t *restrict in, uint8_t *restrict out, int H, int W, int r, int dilation) {
+    for (int y = 0; y < H; ++y) {
+        uint8_t *restrict o = out + (int64_t)y * W;
+        const uint8_t *restrict s = in + (int64_t)y * W;
+        for (int x = 0; x < W; ++x) o[x] = s[x];
+        for (int k = -r; k <= r; ++k) {
+            const int j = y + k;
+            if (k == 0 || j < 0 || j >= H) continue;
+            const uint8_t *restrict t = in + (int64_t)j * W;
+            if (dilation)
+                for (int x = 0; x < W; ++x) o[x] |= t[x];
+            else
+                for (int x = 0; x < W; ++x) o[x] &= t[x];
+        }
+    }
+}
+
+/* in -> out by a (2r + 1) square, through tmp (a plane of scratch, neither in nor out); in and out may be the same plane. */
+static void morph(const uint8_t *in, uint8_t *out, uint8_t *tmp, int H, int W, int r, int dilation) {
+    if (r <= 0) {
+        if (out != in)
+            for (int64_t i = 0; i < (int64_t)H * W; ++i) out[i] = in[i];
+        return;
+    }
+    morph_rows(in, tmp, H, W, r, dilation);
+    morph_cols(tmp, out, H, W, r, dilation);
+}
+
+/* A thread's scratch, kept from call to call (a fresh allocation of a few planes each call costs its page faults). */
+static void *scratch(size_t bytes) {
+    static _Thread_local void *buf = NULL;
+    static _Thread_local size_t have = 0;
+    if (bytes > have) {
+        free(buf);
+        buf = malloc(bytes);
+        have = buf ? bytes : 0;
+    }
+    return buf;
+}
+
+/* The silhouettes from a background plate, observe.background._foreground ("difference") then
+   observe.morphology._clean: foreground where max_c |I_c - B_c| > thr (float32, as torch compares), then
+   an erosion by a k square, a dilation by a (2k - 1) square and an erosion by a k square (k = 2r + 1).
+   img, bg (N, C, H, W) float32; out (N, H, W) 0/1. The same booleans as the tensor path. */
+int mocap_plate_silhouette(const float *img, const float *bg, uint8_t *out, int N, int C, int H, int W, float thr, int r, int threads) {
+    if (H <= 0 || W <= 0 || C < 1 || r < 0) return -1;
+    const int64_t HW = (int64_t)H * W;
+    int fail = 0;
+#pragma omp parallel for num_threads(threads) schedule(static) reduction(| : fail)
+    for (int n = 0; n < N; ++n) {
+        uint8_t *restrict o = out + n * HW;
+        uint8_t *a = (uint8_t *)scratch((size_t)(2 * HW));
+        if (!a) { fail |= 1; continue; }
+        uint8_t *b = a + HW;
+        const float *restrict x = img + (int64_t)n * C * HW, *restrict p = bg + (int64_t)n * C * HW;
+        if (C == 3) {
+            for (int64_t i = 0; i < HW; ++i) {
+                const float d0 = fabsf(x[i] - p[i]), d1 = fabsf(x[HW + i] - p[HW + i]), d2 = fabsf(x[2 * HW + i] - p[2 * HW + i]);
+                const float d01 = d1 > d0 ? d1 : d0;
+                o[i] = (d2 > d01 ? d2 : d01) > thr;
+            }
+        } else {
+            for (int64_t i = 0; i < HW; ++i) {
+                float d = fabsf(x[i] - p[i]);
+                for (int c = 1; c < C; ++c) {
+                    const float e = fabsf(x[c * HW + i] - p[c * HW + i]);
+                    d = e > d ? e : d;
+                }
+                o[i] = d > thr;
+            }
+        }
+        morph(o, a, b, H, W, r, 0);
+        morph(a, a, b, H, W, 2 * r, 1);
+        morph(a, o, b, H, W, r, 0);
+    }
+    return fail ? -2 : 0;
+}
+
+/* One row of the unnormalised Sobel gradient from three rows of the padded grey image (rm, r0, rp: the rows
+   above, at and below, each from its first pixel, a valid pixel before it and after its last), and its
+   squared magnitude. */
+static void sobel_row(const float *restrict rm, const float *restrict r0, const float *restrict rp, float *restrict ox, float *restrict oy,
+                      float *restrict om, int W) {
+    for (int i = 0; i < W; ++i) {
+        const float vx = ((rm[i + 1] - rm[i - 1]) + (rp[i + 1] - rp[i - 1])) + 2.0f * (r0[i + 1] - r0[i - 1]);
+        const float vy = ((rp[i - 1] + rp[i + 1]) + 2.0f * rp[i]) - ((rm[i - 1] + rm[i + 1]) + 2.0f * rm[i]);
+        ox[i] = vx;
+        oy[i] = vy;
+        om[i] = fmaf(vy, vy, vx * vx);
+    }
+}
+
+/* Sobel edges near the silhouette, observe.edges._edges (method "sobel", edges "near_silhouette"): the grey
+   image (Rec. 601 weights, summed in channel order), the unnormalised Sobel gradient with the border
+   replicated, its squared magnitude (gx * gx, then gy * gy added by a fused multiply-add, as torch's
+   vectorised addcmul_ does), kept where it is above t2 and a ridge along the dominant axis (strictly above
+   the neighbour before, above (1 - 1e-6) times the one after: hair; the magnitude 0 outside the image); the
+   edges kept within the silhouette dilated by a (2 band + 1) square, and the silhouette's inner boundary (its
+   pixels with a 4-neighbour outside it, the image border not outside) added. img (N, C, H, W) float32, C 1
+   or 3; sil, out (N, H, W) 0/1. The same booleans as the tensor path, on the whole image (the tensor path's
+   box around the silhouette gives the same edges). */
+int mocap_sobel_near(const float *img, const uint8_t *sil, uint8_t *out, int N, int C, int H, int W, float t2, float hair, int band, int threads) {
+    if (H <= 0 || W <= 0 || (C != 1 && C != 3) || band < 0) return -1;
+    const int64_t HW = (int64_t)H * W;
+    const int64_t WP = W + 2, HWP = (int64_t)(H + 2) * WP; /* planes padded by one pixel each side */
+    const float w0 = 0.299f, w1 = 0.587f, w2 = 0.114f;
+    int fail = 0;
+#pragma omp parallel for num_threads(threads) schedule(static) reduction(| : fail)
+    for (int n = 0; n < N; ++n) {
+        float *g = (float *)scratch(sizeof(float) * (size_t)(2 * HWP + 2 * HW) + (size_t)(2 * HW));
+        if (!g) { fail |= 1; continue; }
+        float *mag = g + HWP, *gx = g + 2 * HWP, *gy = gx + HW;
+        uint8_t *dil = (uint8_t *)(gy + HW), *tmp = dil + HW;
+        const float *restrict x = img + (int64_t)n * C * HW;
+        const uint8_t *restrict s = sil + n * HW;
+        uint8_t *restrict o = out + n * HW;
+        for (int y = 0; y < H; ++y) { /* grey, its border replicated */
+            float *restrict gr = g + (int64_t)(y + 1) * WP + 1;
+            const float *restrict r = x + (int64_t)y * W;
+            if (C == 1)
+                for (int i = 0; i < W; ++i) gr[i] = r[i];
+            else
+                for (int i = 0; i < W; ++i) gr[i] = (r[i] * w0 + r[HW + i] * w1) + r[2 * HW + i] * w2;
+            gr[-1] = gr[0];
+            gr[W] = gr[W - 1];
+        }
+        for (int i = 0; i < WP; ++i) {
+            g[i] = g[WP + i];
+            g[(int64_t)(H + 1) * WP + i] = g[(int64_t)H * WP + i];
+        }
+        for (int i = 0; i < WP; ++i) mag[i] = mag[(int64_t)(H + 1) * WP + i] = 0.0f;
+        for (int y = 0; y < H; ++y) {
+            const float *restrict rm = g + (int64_t)y * WP + 1, *restrict r0 = rm + WP, *restrict rp = r0 + WP;
+            float *restrict ox = gx + (int64_t)y * W, *restrict oy = gy + (int64_t)y * W, *restrict om = mag + (int64_t)(y + 1) * WP + 1;
+            sobel_row(rm, r0, rp, ox, oy, om, W);
+            om[-1] = om[W] = 0.0f;
+        }
+        morph(s, dil, tmp, H, W, band, 1);
+        for (int y = 0; y < H; ++y) {
+            const float *restrict m0 = mag + (int64_t)(y + 1) * WP + 1, *restrict mu = m0 - WP, *restrict md = m0 + WP;
+            const float *restrict ox = gx + (int64_t)y * W, *restrict oy = gy + (int64_t)y * W;
+            const uint8_t *restrict dr = dil + (int64_t)y * W;
+            uint8_t *restrict orow = o + (int64_t)y * W;
+            for (int i = 0; i < W; ++i) {
+                const float c = m0[i], left = m0[i - 1], right = m0[i + 1] * hair, up = mu[i], down = md[i] * hair;
+                float nx = left > right ? left : right, ny = up > down ? up : down;
+                nx = nx > t2 ? nx : t2;
+                ny = ny > t2 ? ny : t2;
+                const int keep = fabsf(ox[i]) >= fabsf(oy[i]) ? c > nx : c > ny;
+                orow[i] = (uint8_t)(keep & dr[i]);
+            }
+        }
+        for (int y = 0; y < H; ++y) { /* the inner boundary: a 4-neighbour in the image and outside the silhouette */
+            const uint8_t *restrict sr = s + (int64_t)y * W, *restrict su = y > 0 ? sr - W : sr, *restrict sd = y < H - 1 ? sr + W : sr;
+            uint8_t *restrict orow = o + (int64_t)y * W;
+            orow[0] |= sr[0] & !(su[0] & sd[0] & (W > 1 ? sr[1] : 1));
+            for (int i = 1; i < W - 1; ++i) orow[i] |= sr[i] & !(su[i] & sd[i] & sr[i - 1] & sr[i + 1]);
+            if (W > 1) orow[W - 1] |= sr[W - 1] & !(su[W - 1] & sd[W - 1] & sr[W - 2]);
+        }
+    }
+    return fail ? -2 : 0;
+}
+
 /* ---- the poses' capsules: forward kinematics and projection (Likelihood's "kinematics" and "projection" stages)
 
    Per tile of B particles (the lanes, innermost): every link frame composed with its parent's (frames in
