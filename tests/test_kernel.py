@@ -385,6 +385,26 @@ def test_native_sobel_edges_take_any_silhouette(C, monkeypatch):
     assert torch.equal(got, _edges(images, masks, "sobel", "near_silhouette", 0.04, 5))
 
 
+@needs_native
+@pytest.mark.parametrize("H,W", [(1, 6), (6, 1), (2, 2), (3, 7), (9, 4)])
+def test_native_observations_of_tiny_images(H, W):
+    """Images of a row, a column or a few pixels: the borders are all there is, and the C paths still give the tensor path's booleans."""
+    from mocap_torch.observe.background import _foreground
+    from mocap_torch.observe.edges import _edges
+    from mocap_torch.observe.morphology import _clean
+
+    g = torch.Generator().manual_seed(H * 10 + W)
+    for C in (1, 3):
+        images, bg = torch.rand(3, C, H, W, generator=g), torch.rand(3, C, H, W, generator=g)
+        sil = torch.rand(3, 1, H, W, generator=g) > 0.4
+        for kernel in (1, 3):
+            ref = _clean(_foreground(images, bg, 0.2, "difference", (0.5, 0.95), 0.05), kernel)
+            assert torch.equal(native.plate_silhouette_native(images, bg, 0.2, kernel), ref)
+        for band in (0, 2):
+            ref = _edges(images, sil, "sobel", "near_silhouette", 0.02, band, use_native=False)
+            assert torch.equal(_edges(images, sil, "sobel", "near_silhouette", 0.02, band), ref)
+
+
 # ------------------------------------------------------------------ inductor's instruction-set check, remembered (mocap_torch.scores.isa)
 
 
