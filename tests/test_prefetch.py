@@ -8,7 +8,7 @@ import torch
 
 from mocap_torch import _warm
 from mocap_torch.capture import load_capture
-from mocap_torch.capture.prefetch import ProcessFrames, process_frames, slot_count
+from mocap_torch.capture.prefetch import ProcessFrames, process_frames, shared_empty, slot_count
 from mocap_torch.errors import CaptureError
 from mocap_torch.synth import cached_scene
 
@@ -27,6 +27,19 @@ def test_same_frames_as_the_threads(scene):
         assert b.images.dtype == torch.float32 and torch.equal(a.images, b.images)
         assert torch.equal(a.present, b.present) and a.dropped == b.dropped
         assert (a.masks is None) == (b.masks is None)
+
+
+@pytest.mark.parametrize("made_in_place", [True, False])
+def test_the_slots_are_shared_memory_of_the_asked_shape(scene, monkeypatch, made_in_place):
+    """The slots made in shared memory (or, where torch lacks its maker, copied there): shape, dtype, shared, and
+    the frames through them those of the threads."""
+    if not made_in_place:
+        monkeypatch.setattr(torch.UntypedStorage, "_new_shared", None, raising=False)  # the maker is a base class's: shadowed
+    x = shared_empty((3, 2, 3, 5, 7), torch.uint8)
+    assert x.shape == (3, 2, 3, 5, 7) and x.dtype == torch.uint8 and x.is_shared() and x.is_contiguous()
+    cap = load_capture(scene)
+    ref, got = list(cap.frames(start=1, stop=4)), list(process_frames(cap, 1, 4))
+    assert all(torch.equal(a.images, b.images) for a, b in zip(ref, got)) and len(got) == 3
 
 
 def test_frames_decoded_at_half_are_the_resized_full_frames(scene):

@@ -20,6 +20,7 @@ that dies is reported, never waited for forever.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 from pathlib import Path
@@ -32,7 +33,7 @@ from .._warm import can_spawn
 from ..errors import CaptureError
 from .reader import Capture, FrameBatch
 
-__all__ = ["process_frames", "ProcessFrames", "can_spawn", "slot_count"]
+__all__ = ["process_frames", "ProcessFrames", "can_spawn", "slot_count", "shared_empty"]
 
 _POLL_S = 0.5  # how often a waiting side checks that the other is still there
 SLOT_BUDGET = 256 * 2**20  # bytes of shared memory the slots may take (and at most half of what /dev/shm has free)
@@ -51,6 +52,19 @@ def slot_count(slot_bytes: int, frames: int, budget: int = SLOT_BUDGET, shm: str
     except (OSError, AttributeError):
         pass
     return int(max(3, min(MAX_SLOTS, frames, budget // max(int(slot_bytes), 1))))
+
+
+def shared_empty(shape: tuple, dtype: torch.dtype) -> torch.Tensor:
+    """An uninitialised CPU tensor in shared memory, made there: ``torch.empty(shape).share_memory_()`` makes the
+    tensor in private memory, then a shared copy of it, touching every page twice (the 64 slots of a 640x480
+    capture decoded at 1/2, 236 MB, took 0.25-0.39 s of the command, against 0.07 made in place). Where torch has
+    no ``UntypedStorage._new_shared`` (its own multiprocessing's maker), the copy it is."""
+    new_shared = getattr(torch.UntypedStorage, "_new_shared", None)
+    if new_shared is None:
+        return torch.empty(shape, dtype=dtype).share_memory_()
+    n = math.prod(shape)
+    storage = new_shared(n * torch.empty((), dtype=dtype).element_size())
+    return torch.empty(0, dtype=dtype).set_(storage, 0, shape)
 
 
 def _child(root: str, ranges: tuple, want_masks: bool, images, masks, free, ready, parent: int, reduce: int = 1) -> None:
@@ -119,8 +133,8 @@ class ProcessFrames:
             slot_bytes = V * h * w * (3 * (4 if self._float else 1) + (4 if want_masks else 0))
             slots = slot_count(slot_bytes, sum(len(range(a, b, k)) for a, b, k in ranges))
         self.slots = int(slots)
-        self.images = torch.empty((slots, V, 3, h, w), dtype=torch.float32 if self._float else torch.uint8).share_memory_()
-        self.masks = torch.empty((slots, V, 1, h, w), dtype=torch.float32).share_memory_() if want_masks else None
+        self.images = shared_empty((slots, V, 3, h, w), torch.float32 if self._float else torch.uint8)
+        self.masks = shared_empty((slots, V, 1, h, w), torch.float32) if want_masks else None
         warm = _warm.take()  # the process the command's entry point started before its imports, where it did
         if warm is not None:
             # the job queue is kept as long as the child: a queue freed before a child just spawned has read
