@@ -299,8 +299,10 @@ def plate_silhouette_native(images: torch.Tensor, background: torch.Tensor, thre
     lib = _required()
     if kernel < 1 or kernel % 2 == 0:
         raise ValueError(f"kernel must be a positive odd integer, got {kernel!r}")
+    if background.shape != images.shape:
+        raise ValueError(f"the plate must have the images' shape {tuple(images.shape)}, got {tuple(background.shape)}")
     V, C, H, W = images.shape
-    x, b = images.contiguous(), background.to(torch.float32).contiguous()
+    x, b = images.to(torch.float32).contiguous(), background.to(torch.float32).contiguous()
     out = torch.empty((V, 1, H, W), dtype=torch.bool)
     if out.numel():
         rc = lib.mocap_plate_silhouette(x.data_ptr(), b.data_ptr(), out.data_ptr(), V, C, H, W, float(threshold), kernel // 2, int(torch.get_num_threads()))
@@ -315,7 +317,9 @@ def sobel_near_native(images: torch.Tensor, silhouette: torch.Tensor, threshold:
     booleans ``(V, 1, H, W)``."""
     lib = _required()
     V, C, H, W = images.shape
-    x = images.contiguous()
+    if C not in (1, 3):
+        raise ValueError(f"images must have 1 or 3 channels, got {C}")
+    x = images.to(torch.float32).contiguous()
     s = silhouette.to(torch.bool).reshape(V, 1, H, W).contiguous()
     out = torch.empty((V, 1, H, W), dtype=torch.bool)
     t2 = float(torch.tensor((8.0 * threshold) ** 2, dtype=torch.float32))  # as torch's clamp_min_ rounds it
