@@ -124,6 +124,7 @@ _LATER_KEYS = {
     ("likelihood", "keypoint_sigma"): 0.05, ("likelihood", "keypoint_mirror"): True, ("temperatures", "K"): 0.5,  # K off: they mean nothing
     ("body", "shape_spread"): 0.2,  # the shape fit's bound, fixed before it was an option
     ("body", "shape_groups"): ["thigh+shin"],  # the legs only, fixed before it was an option
+    ("body", "shape_trade"): None,  # the legs' factor alone, the trunk left, as before it was an option
     ("likelihood", "p_max"): None,  # the paper's P uncapped
     ("likelihood", "floor"): None,  # no floor term
     ("filter", "ensemble"): 1,  # one filter
@@ -133,7 +134,7 @@ _DEPENDENT = {
     ("filter", "refine"): ("refine_steps", "refine_step_size", "refine_k", "refine_prior", "refine_blur"),
     ("filter", "limb_search"): ("limb_parts",),
     ("filter", "turn_every"): ("turn_margin",),
-    ("body", "shape"): ("shape_seconds", "shape_frames", "shape_spread", "shape_groups"),
+    ("body", "shape"): ("shape_seconds", "shape_frames", "shape_spread", "shape_groups", "shape_trade"),
 }
 
 

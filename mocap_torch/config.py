@@ -98,6 +98,7 @@ class BodyConfig:
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
     shape_spread: float = 0.2  # auto: each fitted factor within 1 +- this of the table's
     shape_groups: list = field(default_factory=lambda: ["thigh+shin"])  # auto: the segments fitted, e.g. [thigh+shin,trunk]: one factor per group, shared by its "+"-joined segments
+    shape_trade: Optional[str] = None  # auto: a segment (trunk) whose factor moves against the groups' so that the stature stays; None: the groups alone
 
 
 @dataclass
@@ -218,6 +219,9 @@ def settings(cfg) -> TrackSettings:
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (rate >= 0 and math.isfinite(rate)):
         raise ConfigError(f"body.shape_rate: must be 0 (every frame) or a rate in frames a second, got {rate!r}")
     _build("", shape_groups, groups=body.get("shape_groups", ["thigh+shin"]))
+    trade = body.get("shape_trade", None)
+    if trade is not None and not (isinstance(trade, str) and trade.isidentifier()):
+        raise ConfigError(f"body.shape_trade: a segment name (e.g. trunk) or null, got {trade!r}")
     if not 0 < float(body.get("shape_spread", 0.2)) < 1:
         raise ConfigError(f"body.shape_spread: must be between 0 and 1 (each factor within 1 +- it), got {body.get('shape_spread')!r}")
     if body["shape"] not in ("auto", "none") and not str(body["shape"]).endswith(".json"):

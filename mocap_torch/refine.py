@@ -272,6 +272,26 @@ class ShapeFit:
     height: dict = dataclasses.field(default_factory=dict)
 
 
+def _stature(body, shape: torch.Tensor) -> float:
+    """The body's stature (m) standing straight in ``shape``: soles to the top of the head, as :meth:`~mocap_torch.body.BodyModel.stature`."""
+    kin = body.forward(torch.zeros(1, body.D, dtype=body.dtype, device=body.device), shape=shape)
+    z, r = kin.axes[0, :, :, 2], kin.radii
+    return float((z + r).max() - (z - r).min())
+
+
+def _stature_kept(body, base: torch.Tensor, member: torch.Tensor, t: int, eps: float = 1e-3) -> torch.Tensor:
+    """``member`` with column ``t`` set, for each group without segment ``t``, to minus the group's change of the
+    body's stature over ``t``'s (per unit of the log factor, by a difference of ``eps`` at the shape ``base``):
+    the stature kept to first order."""
+    member = member.clone()
+    s0 = _stature(body, base)
+    d_t = (_stature(body, base * torch.exp(eps * torch.nn.functional.one_hot(torch.tensor(t), len(base)).to(base))) - s0) / eps
+    for g in range(member.shape[0]):
+        if member[g, t] == 0 and d_t > 1e-6:
+            member[g, t] = -((_stature(body, base * torch.exp(eps * member[g])) - s0) / eps) / d_t
+    return member
+
+
 def fit_shape(
     likelihood: Likelihood,
     poses: torch.Tensor,
@@ -283,6 +303,7 @@ def fit_shape(
     blur: float = 0.0,
     spread: float = 0.2,
     groups=(("thigh", "shin"),),
+    trade: str | None = None,
     p_form: str = "xor",
     prior: float = 0.2,
     lattice: tuple[int, int, int] = (10, 7, 10),
@@ -297,6 +318,15 @@ def fit_shape(
     the objective averaged over the frames plus ``prior * sum((v / 0.1) ** 2)``
     (people vary by about 10 % around the table), while each frame's pose
     moves (``pose_step_size`` in units of ``unit``) within the joint limits.
+
+    ``trade`` names a segment outside the groups whose factor moves against
+    theirs so that the body's stature (soles to the top of the head) stays as
+    it is, to first order: each group's ``v`` also scales ``trade`` by
+    ``exp(-c v)``, ``c`` the stature's change per unit of the group's ``v``
+    over its change per unit of ``trade``'s. The stature is what the
+    silhouettes measure well (the top of the visual hull); where the hips sit
+    in it they do not, and a fit of the legs alone moved the pelvis with them
+    (see the README).
 
     P takes the ``p_form`` ``"xor"`` (the mismatched pixels) here: the
     paper's ``I / (N + 1)`` grows without bound as ``N`` shrinks in a camera
@@ -322,6 +352,10 @@ def fit_shape(
             if n in names:
                 member[g, names.index(n)] = 1.0
     base = torch.tensor([body.shape[n] for n in names], dtype=body.dtype, device=body.device)
+    if trade is not None:
+        if trade not in names:
+            raise ValueError(f"trade: {trade!r} is not a segment of the {body.name} model ({', '.join(names)})")
+        member = _stature_kept(body, base, member, names.index(trade))
     lo, hi = math.log(1 - spread), math.log(1 + spread)
     v = torch.zeros(len(groups), dtype=body.dtype, device=body.device, requires_grad=True)
     q0 = poses.detach().to(body.dtype)

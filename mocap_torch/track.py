@@ -302,8 +302,12 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     unknown = sorted({n for g in groups for n in g} - set(tracker.body.shape_names))
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
+    trade = getattr(b, "shape_trade", None)
+    if trade is not None and (trade not in tracker.body.shape_names or any(trade in g for g in groups)):
+        raise ConfigError(f"body.shape_trade: {trade!r} must be a segment of the {tracker.body.name} model outside body.shape_groups "
+                          f"({', '.join(n for n in tracker.body.shape_names if not any(n in g for g in groups))})")
     fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames), spread=float(b.shape_spread), height=height,
-                                  groups=groups, stride=stride, resume=resume)
+                                  groups=groups, trade=trade, stride=stride, resume=resume)
     seconds = time.perf_counter() - t0
     if fit is None:
         log.info("body shape: not fitted (the subject is not seen by two cameras in enough of the first %d frames): the table scaled by the height", n)

@@ -90,6 +90,37 @@ def test_default_fit_leaves_the_trunk():
     assert fit.shape["trunk"] == 1.0 and fit.shape["thigh"] == fit.shape["shin"] == pytest.approx(1.07, rel=0.03), fit.shape
 
 
+def test_the_trunk_traded_for_the_legs_keeps_the_stature():
+    """``trade="trunk"`` (paper8's default): a subject of the table's stature with longer legs and a shorter trunk.
+    The one leg factor moves the trunk against it: both come out near the truth and the stature stays the table's."""
+    from mocap_torch.refine import _stature, _stature_kept
+
+    torch.set_num_threads(1)
+    model = load_body("paper8")
+    names = model.shape_names
+    base = torch.tensor([model.shape[n] for n in names], dtype=model.dtype)
+    legs = torch.tensor([1.0 if n in ("thigh", "shin") else 0.0 for n in names], dtype=model.dtype)
+    coupled = _stature_kept(model, base, legs[None], names.index("trunk"))[0]
+    assert float(coupled[names.index("trunk")]) < -1.0  # the trunk, shorter than the legs, moves further
+    v = 0.07
+    truth = {n: float(x) for n, x in zip(names, base * torch.exp(v * coupled))}
+    subject = load_body("paper8", shape=truth)
+    assert abs(subject.stature() - model.stature()) < 0.01 and truth["thigh"] > 1.07 and truth["trunk"] < 0.9  # to first order: 6 mm taller
+    cams = room_cameras(320, 240)
+    q = walk(load_body("paper8"), 40)[::5].clone()
+    q[:, 2] = subject.standing_height - 0.02
+    maps = [maps_for(subject, q[i : i + 1], cams) for i in range(len(q))]
+    q0 = q.clone()
+    q0[:, 2] = model.standing_height - 0.02
+    fit = fit_shape(Likelihood(model, scores="PC"), q0, maps, model.max_step(30.0), prior=0.0, trade="trunk")
+    assert fit.objective[1] < fit.objective[0]
+    for name in ("thigh", "shin", "trunk"):  # within 3 % (the table is 7-11 % off)
+        assert fit.shape[name] == pytest.approx(truth[name], rel=0.03), fit.shape
+    assert abs(_stature(model, torch.tensor([fit.shape[n] for n in names], dtype=model.dtype)) - model.stature()) < 0.015
+    with pytest.raises(ValueError, match="not a segment"):
+        fit_shape(Likelihood(model, scores="PC"), q0[:2], maps[:2], model.max_step(30.0), trade="arm")
+
+
 @pytest.mark.parametrize("share_cameras", [True, False])
 def test_frames_objective_is_each_frames_objective(share_cameras):
     """The fit's batched objective (every frame's cameras one lattice pass) against objective() frame by frame:

@@ -106,6 +106,8 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("body.shape_spread=1.5", "shape_spread"),
         ("body.shape_groups=[thigh+-shin]", "shape_groups"),
         ("body.shape_groups=[thigh,wing]", "wing not a segment"),
+        ("body.shape_trade=wing", "shape_trade"),
+        ("body.shape_trade=thigh", "outside body.shape_groups"),
         ("filter.ensemble=0", "filter.ensemble"),
         ("body.shape_rate=-30", "shape_rate"),
         ("body.shape_rate=nan", "shape_rate"),
@@ -433,7 +435,10 @@ def test_shape_groups_reach_the_fit(tmp_path):
     assert _body_shape(cfg, tracker, capture, 0, 90, "cpu", tmp_path) == {"fitted": False, "seconds": pytest.approx(0.0, abs=1.0)}
     assert asked["groups"] == (("thigh", "shin"), ("trunk",), ("upper_arm", "forearm"))
     _body_shape(_cfg("body=full"), tracker, capture, 0, 90, "cpu", tmp_path)
-    assert asked["groups"] == (("thigh", "shin"),)  # the default: the legs alone
+    assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] is None  # the default: the legs alone
+    tracker.body = load_body("paper8")
+    _body_shape(_cfg("body=paper8"), tracker, capture, 0, 90, "cpu", tmp_path)
+    assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] == "trunk"  # paper8's: the trunk against the legs
 
 
 @pytest.mark.parametrize("start", ["search", "backward"])

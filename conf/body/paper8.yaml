@@ -3,6 +3,11 @@
 body:
   name: paper8
   height: null
+  # the body-shape fit's leg factor moves the trunk against it, the stature kept: paper8 has no arms, and
+  # nothing else in its silhouettes tells where the hips sit between the soles and the top of the head; on
+  # the accuracy suite's three paper8 scenes, over three draws, MPJPE 138 -> 112 mm (the full body, whose
+  # shoulders and arms place its trunk, went 142 -> 158 with it, and keeps none; see the README)
+  shape_trade: trunk
 filter:
   # Its legs have two degrees of freedom each, which the limb lattice (filter.limb_search) already
   # covers; candidates aimed at the visual hull's feet made its three judged scenes of the accuracy
