@@ -303,9 +303,11 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if unknown:
         raise ConfigError(f"body.shape_groups: {', '.join(unknown)} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)})")
     trade = getattr(b, "shape_trade", None)
-    if trade is not None and (trade not in tracker.body.shape_names or any(trade in g for g in groups)):
-        raise ConfigError(f"body.shape_trade: {trade!r} must be a segment of the {tracker.body.name} model outside body.shape_groups "
-                          f"({', '.join(n for n in tracker.body.shape_names if not any(n in g for g in groups))})")
+    if trade is not None and trade not in tracker.body.shape_names:
+        raise ConfigError(f"body.shape_trade: {trade!r} not a segment of the {tracker.body.name} model ({', '.join(tracker.body.shape_names)}), or null")
+    if trade is not None and any(trade in g for g in groups):  # asked to be fitted: its own factor, not the groups' trade
+        log.info("body shape: %s fitted on its own (body.shape_groups), not traded for the other groups (body.shape_trade)", trade)
+        trade = None
     fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames), spread=float(b.shape_spread), height=height,
                                   groups=groups, trade=trade, stride=stride, resume=resume)
     seconds = time.perf_counter() - t0

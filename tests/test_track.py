@@ -106,8 +106,7 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("body.shape_spread=1.5", "shape_spread"),
         ("body.shape_groups=[thigh+-shin]", "shape_groups"),
         ("body.shape_groups=[thigh,wing]", "wing not a segment"),
-        ("body.shape_trade=wing", "shape_trade"),
-        ("body.shape_trade=thigh", "outside body.shape_groups"),
+        ("body.shape_trade=wing", "shape_trade: 'wing' not a segment"),
         ("filter.ensemble=0", "filter.ensemble"),
         ("body.shape_rate=-30", "shape_rate"),
         ("body.shape_rate=nan", "shape_rate"),
@@ -439,6 +438,8 @@ def test_shape_groups_reach_the_fit(tmp_path):
     tracker.body = load_body("paper8")
     _body_shape(_cfg("body=paper8"), tracker, capture, 0, 90, "cpu", tmp_path)
     assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] == "trunk"  # paper8's: the trunk against the legs
+    _body_shape(_cfg("body=paper8", "body.shape_groups=[thigh+shin,trunk]"), tracker, capture, 0, 90, "cpu", tmp_path)
+    assert asked["groups"] == (("thigh", "shin"), ("trunk",)) and asked["trade"] is None  # the trunk asked for: fitted on its own
 
 
 @pytest.mark.parametrize("start", ["search", "backward"])
