@@ -322,10 +322,8 @@ def sobel_near_native(images: torch.Tensor, silhouette: torch.Tensor, threshold:
     x = images.to(torch.float32).contiguous()
     s = silhouette.to(torch.bool).reshape(V, 1, H, W).contiguous()
     out = torch.empty((V, 1, H, W), dtype=torch.bool)
-    t2 = float(torch.tensor((8.0 * threshold) ** 2, dtype=torch.float32))  # as torch's clamp_min_ rounds it
-    hair = float(torch.tensor(1.0 - 1e-6, dtype=torch.float32))  # as torch's m * (1 - 1e-6) rounds it
-    if out.numel():
-        rc = lib.mocap_sobel_near(x.data_ptr(), s.data_ptr(), out.data_ptr(), V, C, H, W, t2, hair, int(band), int(torch.get_num_threads()))
+    if out.numel():  # the threshold and the hair (1 - 1e-6) go as c_float: rounded to float32 as torch rounds its scalars
+        rc = lib.mocap_sobel_near(x.data_ptr(), s.data_ptr(), out.data_ptr(), V, C, H, W, (8.0 * threshold) ** 2, 1.0 - 1e-6, int(band), int(torch.get_num_threads()))
         if rc != 0:
             raise RuntimeError(f"native Sobel edges failed ({rc})")
     return out
