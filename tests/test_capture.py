@@ -691,14 +691,40 @@ def test_validate_images_off(tiny, caplog):
     assert any(re.search(r"images/cam1/000000\.png: .* is 16x12", r.getMessage()) for r in caplog.records)
 
 
-@pytest.mark.parametrize("mode", ["RGB", "L", "RGBA", "P", "I;16"])
-def test_png_decoders_agree(tmp_path, monkeypatch, mode):
-    """8-bit grey and RGB PNGs decoded by libspng (pyspng) are Pillow's pixels; the other kinds go to Pillow.
-    A damaged file is the same CaptureError either way."""
+def _decoders(monkeypatch):
+    """The routes of ``png._read_image`` this machine has, each a maker of a context that makes it the one taken: the C
+    library's unfilter (after libdeflate, then after zlib), libspng, Pillow."""
+    import contextlib
+
     from mocap_torch.capture import png
 
-    if png.pyspng is None:
-        pytest.skip("pyspng is not installed: Pillow decodes every file")
+    @contextlib.contextmanager
+    def route(c_library: bool, libdeflate: bool, libspng: bool):
+        with monkeypatch.context() as m:
+            if not c_library:
+                m.setattr(png, "_c_unfilter", lambda: None)
+            if not libdeflate:
+                m.setattr(png, "_libdeflate", None)
+            if not libspng:
+                m.setattr(png, "pyspng", None)
+            yield
+
+    routes = {"pillow": (False, False, False)}
+    if png._c_unfilter() is not None:
+        routes["c+zlib"] = (True, False, False)
+        if png._libdeflate is not None:
+            routes["c+libdeflate"] = (True, True, False)
+    if png.pyspng is not None:
+        routes["libspng"] = (False, False, True)
+    return {name: (lambda flags=flags: route(*flags)) for name, flags in routes.items()}
+
+
+@pytest.mark.parametrize("mode", ["RGB", "L", "RGBA", "P", "I;16"])
+def test_png_decoders_agree(tmp_path, monkeypatch, mode):
+    """8-bit grey and RGB PNGs decoded by the C library (after libdeflate or zlib) and by libspng (pyspng) are
+    Pillow's pixels; the other kinds go to Pillow. A damaged file is the same CaptureError on every route."""
+    from mocap_torch.capture import png
+
     g = np.random.default_rng(3)
     arr = g.integers(0, 256, (30, 40, 4 if mode == "RGBA" else 3), dtype=np.uint8)
     im = Image.fromarray(arr[..., :3]) if mode != "RGBA" else Image.fromarray(arr, "RGBA")
@@ -710,19 +736,88 @@ def test_png_decoders_agree(tmp_path, monkeypatch, mode):
         im = Image.fromarray((g.integers(0, 65536, (30, 40))).astype(np.uint16))
     path = tmp_path / "f.png"
     im.save(path)
-    fast = png._read_image(path, (40, 30), "image")
-    monkeypatch.setattr(png, "pyspng", None)
-    slow = png._read_image(path, (40, 30), "image")
-    assert fast.dtype == slow.dtype and np.array_equal(fast, slow) and fast.flags.writeable
-    monkeypatch.undo()
-    with pytest.raises(CaptureError, match="is 40x30 but calibration.toml says 41x30"):
-        png._read_image(path, (41, 30), "image")
     data = path.read_bytes()
-    path.write_bytes(data[: len(data) // 2] + data[-12:])  # the IEND kept, the image data cut
-    with pytest.raises(CaptureError, match="cannot read the image"):
-        png._read_image(path, (40, 30), "image")
-    flipped = bytearray(data)
-    flipped[len(data) // 2] ^= 0xFF  # one byte inside the image data: libspng alone may decode it to other pixels
-    path.write_bytes(bytes(flipped))
-    with pytest.raises(CaptureError, match="cannot read the image"):
-        png._read_image(path, (40, 30), "image")
+    routes = _decoders(monkeypatch)
+    with routes.pop("pillow")():
+        slow = png._read_image(path, (40, 30), "image")
+    for name, route in routes.items():
+        path.write_bytes(data)
+        with route():
+            fast = png._read_image(path, (40, 30), "image")
+            assert fast.dtype == slow.dtype and np.array_equal(fast, slow) and fast.flags.writeable, name
+            with pytest.raises(CaptureError, match="is 40x30 but calibration.toml says 41x30"):
+                png._read_image(path, (41, 30), "image")
+            path.write_bytes(data[: len(data) // 2] + data[-12:])  # the IEND kept, the image data cut
+            with pytest.raises(CaptureError, match="cannot read the image"):
+                png._read_image(path, (40, 30), "image")
+            flipped = bytearray(data)
+            flipped[len(data) // 2] ^= 0xFF  # one byte inside the image data: libspng alone may decode it to other pixels
+            path.write_bytes(bytes(flipped))
+            with pytest.raises(CaptureError, match="cannot read the image"):
+                png._read_image(path, (40, 30), "image")
+
+
+def _filtered_png(img: np.ndarray, filters: list[int], idat_chunks: int = 1) -> bytes:
+    """A PNG of the 8-bit image ``(H, W)`` or ``(H, W, 3)`` whose row ``y`` takes PNG filter ``filters[y]``
+    (0 none, 1 sub, 2 up, 3 average, 4 Paeth; the specification's section 9, written out here per byte), its
+    image data split into ``idat_chunks`` IDAT chunks."""
+    import struct
+    import zlib
+
+    h, w = img.shape[:2]
+    bpp = 1 if img.ndim == 2 else img.shape[2]
+    rows = img.reshape(h, w * bpp).astype(np.int32)
+    out = bytearray()
+    for y in range(h):
+        x, up = rows[y], rows[y - 1] if y else np.zeros(w * bpp, np.int32)
+        left = np.concatenate([np.zeros(bpp, np.int32), x[:-bpp]])
+        upleft = np.concatenate([np.zeros(bpp, np.int32), up[:-bpp]])
+        f = filters[y]
+        if f == 4:
+            pa, pb, pc = np.abs(up - upleft), np.abs(left - upleft), np.abs(left + up - 2 * upleft)
+            pred = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, upleft))
+        else:  # a type over 4 is no filter: the rows of a damaged file
+            pred = [0 * x, left, up, (left + up) // 2][f] if f < 4 else 0 * x
+        out += bytes([f]) + ((x - pred) % 256).astype(np.uint8).tobytes()
+    stream = zlib.compress(bytes(out))
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    cut = np.linspace(0, len(stream), idat_chunks + 1).astype(int)
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0 if bpp == 1 else 2, 0, 0, 0)
+    idat = b"".join(chunk(b"IDAT", stream[a:b]) for a, b in zip(cut[:-1], cut[1:]))
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + idat + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+@pytest.mark.parametrize("size", [(1, 1), (1, 6), (5, 1), (13, 9)])
+def test_png_rows_of_every_filter_decode_as_pillow_does(tmp_path, monkeypatch, channels, size):
+    """Rows of each of the five PNG filters, after each other filter (the first row's filters over a zero row
+    too), in full-range pixels and in a few levels that make Paeth's ties: every route's pixels are Pillow's.
+    Image data in several IDAT chunks; an unknown filter type is a CaptureError naming the file."""
+    from mocap_torch.capture import png
+
+    h, w = size
+    g = np.random.default_rng(h * 10 + w + channels)
+    routes = _decoders(monkeypatch)
+    path = tmp_path / "f.png"
+    for levels in (256, 6):
+        for first in range(5):
+            img = g.integers(0, 256, (h, w, channels) if channels == 3 else (h, w)).astype(np.uint8)
+            if levels == 6:  # a few levels, and c = 2, b = 3, a = 0 at every odd pixel of odd rows: Paeth's tie of a with c
+                img = np.array([0, 1, 2, 3, 254, 255], np.uint8)[img % 6]
+                img[0::2, 0::2], img[0::2, 1::2], img[1::2, 0::2] = 2, 3, 0
+            filters = [(first + y * 2 + y // 5) % 5 for y in range(h)]  # every pair of filters follows in 13 rows
+            path.write_bytes(_filtered_png(img, filters, idat_chunks=3))
+            with routes["pillow"]():
+                ref = png._read_image(path, (w, h), "image")
+            assert np.array_equal(ref, img)  # the file says what it should, Pillow reads it
+            for name, route in routes.items():
+                with route():
+                    assert np.array_equal(png._read_image(path, (w, h), "image"), img), (name, levels, filters)
+    data = bytearray(_filtered_png(img, [5] + [0] * (h - 1)))
+    path.write_bytes(bytes(data))
+    for name, route in routes.items():
+        with route(), pytest.raises(CaptureError, match=r"f\.png.*cannot read the image"):
+            png._read_image(path, (w, h), "image")

@@ -7,6 +7,7 @@ Both raise a :class:`~mocap_torch.errors.CaptureError` naming the file and the p
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 import zlib
@@ -21,6 +22,11 @@ try:  # libspng: 8-bit grey and RGB files decoded in half Pillow's time, the sam
     import pyspng
 except ImportError:  # no wheel for this platform: Pillow decodes every file
     pyspng = None
+
+try:  # libdeflate: the image data of a frame inflated in half zlib's time (2.0 ms against 3.9 for a 640x480 RGB frame)
+    from deflate import zlib_decompress as _libdeflate
+except ImportError:  # no wheel for this platform: zlib inflates
+    _libdeflate = None
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC: the last 8 bytes of every whole PNG
@@ -67,36 +73,42 @@ def _png_size(path: Path, what: str) -> tuple[int, int]:
     return _png_header(path, None, what)
 
 
-def _damaged_chunk(data: bytes) -> str | None:
+def _chunks(data: bytes) -> tuple[str | None, list]:
     """The first chunk of a PNG whose CRC does not match (or that runs past the file's end), None if every chunk
-    up to IEND is whole. libspng does not check the image data as Pillow does (a flipped byte inside it can
-    decode to wrong pixels): checked here first, 0.2 ms for a 600 kB frame."""
-    mv, i, n = memoryview(data), 8, len(data)
+    up to IEND is whole; and the IDAT chunks' data. libspng does not check the image data as Pillow does (a flipped
+    byte inside it can decode to wrong pixels): checked here first, 0.2 ms for a 600 kB frame."""
+    mv, i, n, idat = memoryview(data), 8, len(data), []
     while i + 12 <= n:
         length = struct.unpack_from(">I", data, i)[0]
         kind = bytes(mv[i + 4 : i + 8])
         if i + 12 + length > n:
-            return f"{kind.decode('latin-1')} runs past the end"
+            return f"{kind.decode('latin-1')} runs past the end", idat
         if zlib.crc32(mv[i + 4 : i + 8 + length]) != struct.unpack_from(">I", data, i + 8 + length)[0]:
-            return f"{kind.decode('latin-1')} fails its CRC"
+            return f"{kind.decode('latin-1')} fails its CRC", idat
         if kind == b"IEND":
-            return None
+            return None, idat
+        if kind == b"IDAT":
+            idat.append(mv[i + 8 : i + 8 + length])
         i += 12 + length
-    return "no IEND chunk"
+    return "no IEND chunk", idat
 
 
 def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "calibration.toml says") -> np.ndarray:
     """A PNG as ``(H, W)`` or ``(H, W, 3)``: uint8, or float32 in [0, 1] for 16-bit files; size checked.
 
-    8-bit greyscale and RGB files (what cameras and our writer make) are decoded by
-    libspng (``pyspng``) where it is installed: a 640x480 RGB frame took 6.2 ms
-    against Pillow's 12.2 here, and decoding four of them was slower than tracking
-    the frame. Every other kind goes to Pillow, as before.
+    8-bit greyscale and RGB files (what cameras and our writer make), not interlaced,
+    are decoded by :func:`_decode_fast` where the C library of
+    :mod:`mocap_torch.scores.native` is built (4.9-5.3 ms a 640x480 RGB frame
+    here, against libspng's 5.8-6.2 and Pillow's 12.2: four of them a frame were
+    slower than tracking it), else by libspng (``pyspng``) where it is installed.
+    Every other kind goes to Pillow.
     """
     try:
-        arr = _read_spng(path) if pyspng is not None else None
+        with open(path, "rb") as f:
+            data = f.read()
+        arr = _decode_fast(data) if _fast_kind(data) else None
         if arr is None:
-            arr = _read_pillow(path)
+            arr = _read_pillow(io.BytesIO(data))
     except FileNotFoundError:
         raise CaptureError(path, f"missing {what}") from None
     except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError
@@ -109,22 +121,42 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
     return arr
 
 
-def _read_spng(path: Path) -> np.ndarray | None:
-    """An 8-bit grey or RGB PNG by libspng, its chunks' CRCs checked first; None for any other kind (Pillow reads it)."""
-    with open(path, "rb") as f:
-        data = f.read()
-    # IHDR's bit depth and colour type (0: grey, 2: RGB); whatever else (16-bit, palette, alpha) Pillow reads
-    if not (len(data) > 26 and data[24] == 8 and data[25] in (0, 2)):
+def _fast_kind(data: bytes) -> bool:
+    """The IHDR of ``data`` says 8 bits, grey (colour type 0) or RGB (2), deflate, the standard filters, no interlace."""
+    return len(data) > 28 and data[12:16] == b"IHDR" and data[24] == 8 and data[25] in (0, 2) and data[26:29] == b"\0\0\0"
+
+
+def _decode_fast(data: bytes) -> np.ndarray | None:
+    """An 8-bit grey or RGB PNG (:func:`_fast_kind`), its chunks' CRCs checked first: inflated by libdeflate
+    (zlib without it) and unfiltered by the C library (:func:`~mocap_torch.scores.native.png_unfilter_native`),
+    or decoded by libspng where that library is not built; None where neither is there (Pillow reads it).
+    A damaged file raises a ValueError."""
+    unfilter = _c_unfilter()
+    if unfilter is None and pyspng is None:
         return None
-    damaged = _damaged_chunk(data)
+    damaged, idat = _chunks(data)
     if damaged is not None:
         raise ValueError(f"damaged PNG: {damaged}")
-    return pyspng.load(data, "L" if data[25] == 0 else "RGB")
+    channels = 1 if data[25] == 0 else 3
+    if unfilter is None:
+        return pyspng.load(data, "L" if channels == 1 else "RGB")
+    w, h = struct.unpack_from(">II", data, 16)
+    size = h * (w * channels + 1)
+    stream = idat[0] if len(idat) == 1 else b"".join(idat)
+    raw = _libdeflate(stream, size) if _libdeflate is not None else zlib.decompress(stream, bufsize=size)
+    return unfilter(raw, h, w, channels)
 
 
-def _read_pillow(path: Path) -> np.ndarray:
-    """A PNG by Pillow: grey or RGB uint8, 16-bit as float32 in [0, 1]."""
-    with Image.open(path) as im:
+def _c_unfilter():
+    """:func:`~mocap_torch.scores.native.png_unfilter_native` where the C library is built, else None."""
+    from ..scores import native
+
+    return native.png_unfilter_native if native.available() else None
+
+
+def _read_pillow(file) -> np.ndarray:
+    """A PNG (a path or a file object) by Pillow: grey or RGB uint8, 16-bit as float32 in [0, 1]."""
+    with Image.open(file) as im:
         im.load()
         mode = im.mode
         if mode in ("L", "RGB"):

@@ -1,5 +1,5 @@
 """The lattice kernel in C (``lattice.c``), for the tracker's CPU path: ``"nearest"`` lookups, no gradients; the poses' capsules
-(forward kinematics and projection) in the same library; and three image helpers.
+(forward kinematics and projection) in the same library; and image helpers.
 
 The tensor path tests every lattice point of every part against every other
 part for the union of parts (``likelihood.union``): ``L^2`` work per particle
@@ -17,8 +17,8 @@ frame, and cost 28.6 ms of a 4,000-particle call on two threads (eager: 75); thi
 full body, four cameras). Its operations come in another order than the tensor path's, so the capsules agree
 with it to float32 rounding, not to the bit (``tests/test_kernel.py``).
 
-The same library holds five image helpers of the CPU path, each checked
-against its torch or numpy reference (``tests/test_kernel.py``):
+The same library holds six image helpers of the CPU path, each checked
+against its torch, numpy or Pillow reference (``tests/test_kernel.py``, ``tests/test_capture.py``):
 :func:`blur_separable_native`, the refinement's smoothed silhouette (torch's
 one-channel ``conv2d`` took 5-12 ms of a four-camera 320x240 frame, this
 0.7); :func:`squared_distance_native`, the exact truncated distance
@@ -30,6 +30,9 @@ numpy's 2.4); and the observation stage's two steps before the distance,
 their clean-up) and :func:`sobel_near_native` (the Sobel edges near them), the
 same booleans as the tensor path (0.4 and 0.7 ms a four-camera 320x240 RGB
 frame against 1.9-3.0 and 2.9-4.9 on one thread).
+:func:`png_unfilter_native` undoes the row filters of PNG frames after their
+image data is inflated (:mod:`mocap_torch.capture.png`; Pillow's pixels; 1.3 ms
+a 640x480 RGB frame of Paeth rows against 2.1 for the same loop in scalar C).
 
 It is compiled on first use with the system's C compiler (``$CC``, else
 ``cc``; about a second), for this CPU (``-march=native``), into
@@ -56,7 +59,7 @@ import torch
 
 from ..kernel import Capsules, Overlap
 
-__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "reach_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "supports_images", "plate_silhouette_native", "sobel_near_native", "library_path"]
+__all__ = ["available", "lattice_overlap_native", "pose_capsules_native", "pose_joints_native", "reach_native", "supports_poses", "blur_separable_native", "squared_distance_native", "block_mean_u8_native", "png_unfilter_native", "supports_images", "plate_silhouette_native", "sobel_near_native", "library_path"]
 
 log = logging.getLogger(__name__)
 
@@ -149,6 +152,9 @@ def _load():
     m = lib.mocap_block_mean_u8
     m.restype = ctypes.c_int
     m.argtypes = [p, p, i, i, i, i]
+    u = lib.mocap_png_unfilter
+    u.restype = ctypes.c_int
+    u.argtypes = [p, p, i, i, i]
     k = lib.mocap_pose_capsules
     k.restype = ctypes.c_int
     k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p, i, p, p, p]
@@ -283,6 +289,24 @@ def block_mean_u8_native(arr, k: int):
     rc = lib.mocap_block_mean_u8(a.ctypes.data, out.ctypes.data, H, W, C, int(k))
     if rc != 0:
         raise RuntimeError(f"native block mean failed ({rc})")
+    return out
+
+
+def png_unfilter_native(raw, height: int, width: int, channels: int):
+    """The pixels ``(H, W)`` (one channel) or ``(H, W, C)`` uint8 of an 8-bit, non-interlaced PNG from its
+    inflated image data ``raw`` (a buffer of ``H * (W * C + 1)`` bytes: each row's filter type, then the row),
+    by the C library. A ValueError names the row of an unknown filter type."""
+    import numpy as np
+
+    lib = _required()
+    src = np.frombuffer(raw, dtype=np.uint8)
+    rowbytes = width * channels
+    if src.size != height * (rowbytes + 1):
+        raise ValueError(f"image data of {src.size} bytes, not the {height * (rowbytes + 1)} of {height} rows of {rowbytes} bytes and a filter type")
+    out = np.empty((height, width, channels) if channels > 1 else (height, width), dtype=np.uint8)
+    rc = lib.mocap_png_unfilter(src.ctypes.data, out.ctypes.data, height, rowbytes, channels)
+    if rc != 0:
+        raise ValueError(f"unknown filter type {src[(-1 - rc) * (rowbytes + 1)]} in row {-1 - rc}" if rc >= -height else f"native PNG unfilter failed ({rc})")
     return out
 
 

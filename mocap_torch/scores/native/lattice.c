@@ -15,6 +15,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define MAX_PARTS 64
 #define B 16 /* particles per tile */
@@ -413,6 +414,73 @@ int mocap_block_mean_u8(const uint8_t *in, float *out, int H, int W, int C, int 
         for (int x = 0; x < w * C; ++x) o[x] = row[x] * inv;
     }
     free(row);
+    return 0;
+}
+
+/* ---- PNG rows unfiltered (mocap_torch.capture.png): the inflated image data of an 8-bit, non-interlaced
+   PNG, H rows of one filter-type byte and rowbytes bytes, to H * rowbytes pixel bytes, bpp bytes a pixel.
+   The five filters of the PNG specification (section 9); the first row's previous row is zeros. Paeth, the
+   filter most rows of camera frames take, runs along the row one pixel after the other: for three bytes a
+   pixel (RGB) its three channels go in one small vector, without branches (a third of the scalar loop's
+   time here). Exact integer arithmetic: the pixels libspng and Pillow decode. Returns 0, or -1 - y for an
+   unknown filter type in row y. */
+static inline int iabs_(int x) { return x < 0 ? -x : x; }
+
+static inline int paeth_(int a, int b, int c) {
+    const int pa = iabs_(b - c), pb = iabs_(a - c), pc = iabs_(a + b - 2 * c);
+    const int bc = pc < pb ? c : b, pbc = pc < pb ? pc : pb;
+    return pbc < pa ? bc : a;
+}
+
+static void paeth_rgb_(const uint8_t *restrict s, const uint8_t *restrict prev, uint8_t *restrict o, int rowbytes) {
+    typedef int16_t v4 __attribute__((vector_size(8)));
+    typedef uint8_t b4 __attribute__((vector_size(4)));
+#define LOAD3(p) __builtin_convertvector(((b4){(p)[0], (p)[1], (p)[2], 0}), v4)
+    v4 c = LOAD3(prev);
+    v4 a = (LOAD3(s) + c) & 255;
+    o[0] = (uint8_t)a[0], o[1] = (uint8_t)a[1], o[2] = (uint8_t)a[2];
+    for (int i = 3; i + 3 <= rowbytes; i += 3) {
+        const v4 b = LOAD3(prev + i), x = LOAD3(s + i);
+        const v4 bc = b - c, d = a - c, e = d + bc;        /* p - a, p - b, p - c of p = a + b - c */
+        const v4 sa = bc >> 15, sb = d >> 15, se = e >> 15;
+        const v4 pa = (bc ^ sa) - sa, pb = (d ^ sb) - sb, pc = (e ^ se) - se;
+        const v4 cb = pc < pb;                             /* c nearer than b (ties to b) */
+        const v4 near = (c & cb) | (b & ~cb), pn = (pc & cb) | (pb & ~cb);
+        const v4 na = pn < pa;                             /* b or c nearer than a (ties to a) */
+        a = (x + ((near & na) | (a & ~na))) & 255;
+        o[i] = (uint8_t)a[0], o[i + 1] = (uint8_t)a[1], o[i + 2] = (uint8_t)a[2];
+        c = b;
+    }
+#undef LOAD3
+}
+
+int mocap_png_unfilter(const uint8_t *in, uint8_t *out, int H, int rowbytes, int bpp) {
+    if (H < 1 || rowbytes < 1 || bpp < 1 || bpp > 8 || rowbytes % bpp) return -(H + 2);
+    const uint8_t *prev = NULL;
+    for (int y = 0; y < H; ++y) {
+        const uint8_t *restrict s = in + (int64_t)y * (rowbytes + 1) + 1;
+        uint8_t *restrict o = out + (int64_t)y * rowbytes;
+        const int f = s[-1];
+        if (f == 0 || (f == 2 && !prev)) {
+            memcpy(o, s, (size_t)rowbytes);
+        } else if (f == 1 || (f == 4 && !prev)) {          /* Paeth over a zero row is Sub */
+            for (int i = 0; i < bpp; ++i) o[i] = s[i];
+            for (int i = bpp; i < rowbytes; ++i) o[i] = (uint8_t)(s[i] + o[i - bpp]);
+        } else if (f == 2) {
+            for (int i = 0; i < rowbytes; ++i) o[i] = (uint8_t)(s[i] + prev[i]);
+        } else if (f == 3) {
+            for (int i = 0; i < bpp; ++i) o[i] = (uint8_t)(s[i] + (prev ? prev[i] >> 1 : 0));
+            for (int i = bpp; i < rowbytes; ++i) o[i] = (uint8_t)(s[i] + ((o[i - bpp] + (prev ? prev[i] : 0)) >> 1));
+        } else if (f == 4 && bpp == 3) {
+            paeth_rgb_(s, prev, o, rowbytes);
+        } else if (f == 4) {
+            for (int i = 0; i < bpp; ++i) o[i] = (uint8_t)(s[i] + prev[i]);
+            for (int i = bpp; i < rowbytes; ++i) o[i] = (uint8_t)(s[i] + paeth_(o[i - bpp], prev[i], prev[i - bpp]));
+        } else {
+            return -1 - y;
+        }
+        prev = o;
+    }
     return 0;
 }
 
