@@ -373,6 +373,38 @@ def test_native_observations_are_the_tensor_paths(C, case, monkeypatch):
 
 @needs_native
 @pytest.mark.parametrize("C", [1, 3])
+def test_native_shadows_are_the_tensor_paths(C, monkeypatch):
+    """The plate's shadows (``background_method="shadow"``) in C: the same booleans as the tensor path, on a frame
+    whose lower third is the plate darkened by 0.4-1.0 with a colour cast around the chroma threshold, so
+    that the brightness and the colour tests each fall on both sides for thousands of pixels, and every third
+    column of it the plate halved: brightness ratios exactly at the range's end, whose rounding decides."""
+    from mocap_torch.observe import observe
+    from mocap_torch.observe.background import _foreground
+
+    images, bg = _plate_frame(C, "middle", seed=7 + C, H=90, W=120)
+    g = torch.Generator().manual_seed(11)
+    band = (slice(None), slice(None), slice(60, None), slice(None))
+    dark = 0.4 + 0.6 * torch.rand(2, 1, 30, 120, generator=g)
+    cast = 0.07 * torch.randn(2, C, 30, 120, generator=g) * bg[band] if C == 3 else 0.0
+    images[band] = (bg[band] * dark + cast * dark).clamp(0, 1)
+    images[:, :, 60:, ::3] = bg[:, :, 60:, ::3] / 2  # alpha exactly 0.5, the range's end: a tie every third column
+    settings = [
+        dict(scale=1.0, background_method="shadow"),
+        dict(scale=1.0, background_method="shadow", shadow_range=(0.6, 0.9), chroma_threshold=0.1, morph_kernel=1),
+    ]
+    got = [observe(images, background=bg, **kw) for kw in settings]
+    plain = _foreground(images, bg, 0.1, "difference", (0.5, 0.95), 0.05)[band]
+    shadow = _foreground(images, bg, 0.1, "shadow", (0.5, 0.95), 0.05)[band]
+    assert int((plain & ~shadow).sum()) > 1000 and int((plain & shadow).sum()) > 500  # both kinds in the band
+    _no_native(monkeypatch)
+    for kw, o in zip(settings, got):
+        ref = observe(images, background=bg, **kw)
+        for name in ("silhouette", "edges", "distance", "silhouette_area"):
+            assert torch.equal(getattr(o, name), getattr(ref, name)), (kw, name)
+
+
+@needs_native
+@pytest.mark.parametrize("C", [1, 3])
 def test_native_sobel_edges_take_any_silhouette(C, monkeypatch):
     """Edges near given masks (not from a plate): soft masks read as the tensor path reads them, and the
     other silhouettes' edges left to it."""
@@ -398,8 +430,9 @@ def test_native_observations_of_tiny_images(H, W):
         images, bg = torch.rand(3, C, H, W, generator=g), torch.rand(3, C, H, W, generator=g)
         sil = torch.rand(3, 1, H, W, generator=g) > 0.4
         for kernel in (1, 3):
-            ref = _clean(_foreground(images, bg, 0.2, "difference", (0.5, 0.95), 0.05), kernel)
-            assert torch.equal(native.plate_silhouette_native(images, bg, 0.2, kernel), ref)
+            for method in ("difference", "shadow"):
+                ref = _clean(_foreground(images, bg, 0.2, method, (0.3, 0.95), 0.3), kernel)
+                assert torch.equal(native.plate_silhouette_native(images, bg, 0.2, kernel, method, (0.3, 0.95), 0.3), ref)
         for band in (0, 2):
             ref = _edges(images, sil, "sobel", "near_silhouette", 0.02, band, use_native=False)
             assert torch.equal(_edges(images, sil, "sobel", "near_silhouette", 0.02, band), ref)

@@ -375,8 +375,8 @@ def _observe(images: torch.Tensor, masks, background, s: ObserveSettings, person
         bg = resize_images(background.to(images.device), (w, h))
         from ..scores import native  # the C library of the lattice kernel: on the CPU, the same booleans, several times faster
 
-        if s.background_method == "difference" and bg.dtype == img.dtype and native.supports_images(img):
-            sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel)
+        if bg.dtype == img.dtype and native.supports_images(img):
+            sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel, s.background_method, s.shadow_range, s.chroma_threshold)
         else:
             fg = _foreground(img, bg, s.threshold, s.background_method, s.shadow_range, s.chroma_threshold)
             sil = _clean(fg, s.morph_kernel)

@@ -160,7 +160,7 @@ def _load():
     k.argtypes = [p, p, p, i, i, i, p, p, p, p, p, p, i, p, p, p, i, p, ctypes.c_float, i, p, p, i, p, p, p]
     for name in ("mocap_plate_silhouette", "mocap_sobel_near"):
         getattr(lib, name).restype = ctypes.c_int
-    lib.mocap_plate_silhouette.argtypes = [p, p, p, i, i, i, i, ctypes.c_float, i, i]
+    lib.mocap_plate_silhouette.argtypes = [p, p, p, i, i, i, i, ctypes.c_float, i, i, i, ctypes.c_float, ctypes.c_float, ctypes.c_float]
     lib.mocap_sobel_near.argtypes = [p, p, p, i, i, i, i, ctypes.c_float, ctypes.c_float, i, i]
     r = lib.mocap_reach
     r.restype = ctypes.c_int
@@ -315,21 +315,31 @@ def supports_images(images: torch.Tensor) -> bool:
     return images.device.type == "cpu" and images.dtype == torch.float32 and images.ndim == 4 and images.shape[1] in (1, 3) and available()
 
 
-def plate_silhouette_native(images: torch.Tensor, background: torch.Tensor, threshold: float, kernel: int) -> torch.Tensor:
+def plate_silhouette_native(
+    images: torch.Tensor, background: torch.Tensor, threshold: float, kernel: int, method: str = "difference",
+    shadow_range: tuple[float, float] = (0.5, 0.95), chroma_threshold: float = 0.05,
+) -> torch.Tensor:  # fmt: skip
     """The silhouettes of ``images (V, C, H, W)`` against the plate ``background`` (the same shape), CPU float32:
-    :func:`~mocap_torch.observe.background._foreground` (``"difference"``) then
-    :func:`~mocap_torch.observe.morphology._clean` with a ``kernel`` square, by the C library: the same booleans
-    ``(V, 1, H, W)``."""
+    :func:`~mocap_torch.observe.background._foreground` (``method`` ``"difference"`` or ``"shadow"``, with its
+    ``shadow_range`` and ``chroma_threshold``) then :func:`~mocap_torch.observe.morphology._clean` with a
+    ``kernel`` square, by the C library: the same booleans ``(V, 1, H, W)``."""
     lib = _required()
     if kernel < 1 or kernel % 2 == 0:
         raise ValueError(f"kernel must be a positive odd integer, got {kernel!r}")
+    if method not in ("difference", "shadow"):
+        raise ValueError(f"method must be 'difference' or 'shadow', got {method!r}")
     if background.shape != images.shape:
         raise ValueError(f"the plate must have the images' shape {tuple(images.shape)}, got {tuple(background.shape)}")
     V, C, H, W = images.shape
     x, b = images.to(torch.float32).contiguous(), background.to(torch.float32).contiguous()
     out = torch.empty((V, 1, H, W), dtype=torch.bool)
     if out.numel():
-        rc = lib.mocap_plate_silhouette(x.data_ptr(), b.data_ptr(), out.data_ptr(), V, C, H, W, float(threshold), kernel // 2, int(torch.get_num_threads()))
+        lo, hi = shadow_range
+        c2 = torch.tensor(chroma_threshold * chroma_threshold, dtype=torch.float32).item()  # the tensor path's float32 scalar
+        rc = lib.mocap_plate_silhouette(
+            x.data_ptr(), b.data_ptr(), out.data_ptr(), V, C, H, W, float(threshold), kernel // 2, int(torch.get_num_threads()),
+            int(method == "shadow"), float(lo), float(hi), c2,
+        )  # fmt: skip
         if rc != 0:
             raise RuntimeError(f"native plate silhouette failed ({rc})")
     return out

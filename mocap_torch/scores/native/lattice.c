@@ -545,12 +545,33 @@ static void *scratch(size_t bytes) {
     return buf;
 }
 
-/* The silhouettes from a background plate, observe.background._foreground ("difference") then
-   observe.morphology._clean: foreground where max_c |I_c - B_c| > thr (float32, as torch compares), then
-   an erosion by a k square, a dilation by a (2k - 1) square and an erosion by a k square (k = 2r + 1).
-   img, bg (N, C, H, W) float32; out (N, H, W) 0/1. The same booleans as the tensor path. */
-int mocap_plate_silhouette(const float *img, const float *bg, uint8_t *out, int N, int C, int H, int W, float thr, int r, int threads) {
-    if (H <= 0 || W <= 0 || C < 1 || r < 0) return -1;
+/* The plate's shadows of observe.background._foreground ("shadow"): a foreground pixel that looks like the
+   plate darkened is background. Grey (C 1): alpha = I / max(B, 1e-6) within [lo, hi]. RGB: alpha = (I . B) /
+   max(B . B, 1e-6) within [lo, hi], and the chromaticity distortion |I - alpha B|^2 <= c2 alpha alpha (B . B)
+   (c2 the squared chroma threshold). Each operation in the tensor path's order and rounding (the dot products
+   summed in channel order, alpha B then subtracted, c2 alpha then times alpha then times B . B), so that the
+   same pixels are shadow. */
+static inline int shadow_px(const float *restrict x, const float *restrict p, int64_t HW, int64_t i, int C, float lo, float hi, float c2) {
+    if (C == 1) {
+        const float alpha = x[i] / (p[i] > 1e-6f ? p[i] : 1e-6f);
+        return alpha >= lo && alpha <= hi;
+    }
+    const float x0 = x[i], x1 = x[HW + i], x2 = x[2 * HW + i], b0 = p[i], b1 = p[HW + i], b2 = p[2 * HW + i];
+    const float bb = (b0 * b0 + b1 * b1) + b2 * b2;
+    const float alpha = ((x0 * b0 + x1 * b1) + x2 * b2) / (bb > 1e-6f ? bb : 1e-6f);
+    const float r0 = x0 - alpha * b0, r1 = x1 - alpha * b1, r2 = x2 - alpha * b2;
+    const float cd2 = (r0 * r0 + r1 * r1) + r2 * r2;
+    return alpha >= lo && alpha <= hi && cd2 <= ((c2 * alpha) * alpha) * bb;
+}
+
+/* The silhouettes from a background plate, observe.background._foreground ("difference", or with shadow set
+   "shadow": shadow_px) then observe.morphology._clean: foreground where max_c |I_c - B_c| > thr (float32, as
+   torch compares), then an erosion by a k square, a dilation by a (2k - 1) square and an erosion by a k square
+   (k = 2r + 1). img, bg (N, C, H, W) float32 (C 3 for the shadows' colour test, or 1); out (N, H, W) 0/1. The
+   same booleans as the tensor path. */
+int mocap_plate_silhouette(const float *img, const float *bg, uint8_t *out, int N, int C, int H, int W, float thr, int r, int threads,
+                           int shadow, float lo, float hi, float c2) {
+    if (H <= 0 || W <= 0 || C < 1 || r < 0 || (shadow && C != 1 && C != 3)) return -1;
     const int64_t HW = (int64_t)H * W;
     int fail = 0;
 #pragma omp parallel for num_threads(threads) schedule(static) reduction(| : fail)
@@ -576,6 +597,9 @@ int mocap_plate_silhouette(const float *img, const float *bg, uint8_t *out, int 
                 o[i] = d > thr;
             }
         }
+        if (shadow)
+            for (int64_t i = 0; i < HW; ++i)
+                if (o[i] && shadow_px(x, p, HW, i, C, lo, hi, c2)) o[i] = 0;
         morph(o, a, b, H, W, r, 0);
         morph(a, a, b, H, W, 2 * r, 1);
         morph(a, o, b, H, W, r, 0);
