@@ -98,10 +98,10 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
 
     8-bit greyscale and RGB files (what cameras and our writer make), not interlaced,
     are decoded by :func:`_decode_fast` where the C library of
-    :mod:`mocap_torch.scores.native` is built (4.9-5.3 ms a 640x480 RGB frame
-    here, against libspng's 5.8-6.2 and Pillow's 12.2: four of them a frame were
-    slower than tracking it), else by libspng (``pyspng``) where it is installed.
-    Every other kind goes to Pillow.
+    :mod:`mocap_torch.scores.native` is built (5.3 ms a 640x480 RGB frame here,
+    against libspng's 7.3 and Pillow's 11.8: ``scripts/bench_decode.py``; four of
+    them a frame were once slower than tracking it), else by libspng (``pyspng``)
+    where it is installed. Every other kind goes to Pillow.
     """
     try:
         with open(path, "rb") as f:
@@ -111,7 +111,7 @@ def _read_image(path: Path, expect: tuple[int, int], what: str, says: str = "cal
             arr = _read_pillow(io.BytesIO(data))
     except FileNotFoundError:
         raise CaptureError(path, f"missing {what}") from None
-    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError
+    except Exception as e:  # PIL raises OSError, SyntaxError, ValueError, zlib.error ...; pyspng RuntimeError; libdeflate DeflateError
         raise CaptureError(path, f"cannot read the {what} ({type(e).__name__}: {e})") from None
     if not arr.flags.writeable:  # np.asarray(PIL image) is read-only; torch wants writable arrays
         arr = arr.copy()
