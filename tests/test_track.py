@@ -437,7 +437,7 @@ def test_shape_groups_reach_the_fit(tmp_path):
     assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] is None  # the default: the legs alone
     tracker.body = load_body("paper8")
     _body_shape(_cfg("body=paper8"), tracker, capture, 0, 90, "cpu", tmp_path)
-    assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] == "trunk"  # paper8's: the trunk against the legs
+    assert asked["groups"] == (("thigh", "shin"), ("girth",)) and asked["trade"] == "trunk"  # paper8's: the girth too, the trunk against the legs
     _body_shape(_cfg("body=paper8", "body.shape_groups=[thigh+shin,trunk]"), tracker, capture, 0, 90, "cpu", tmp_path)
     assert asked["groups"] == (("thigh", "shin"), ("trunk",)) and asked["trade"] is None  # the trunk asked for: fitted on its own
 

@@ -8,6 +8,11 @@ body:
   # the accuracy suite's three paper8 scenes, over three draws, MPJPE 138 -> 112 mm (the full body, whose
   # shoulders and arms place its trunk, went 142 -> 158 with it, and keeps none; see the README)
   shape_trade: trunk
+  # its girth fitted with its legs: with the floor shadow out of the silhouettes (observe.background_method=shadow),
+  # on the suite's three paper8 scenes over three draws MPJPE 119 -> 103 mm (112 for neither); the fit takes it to
+  # its bound, 1.2, on 9 of 12 runs, the default scene's (true girth 1) too: paper8 has no arms, whose pixels a
+  # wider trunk and legs cover. The full body, which has them, went 143 -> 146 with it, and fits none (README)
+  shape_groups: [thigh+shin, girth]
 filter:
   # Its legs have two degrees of freedom each, which the limb lattice (filter.limb_search) already
   # covers; candidates aimed at the visual hull's feet made its three judged scenes of the accuracy

@@ -134,7 +134,7 @@ class ObserveSettings:
     size: tuple[int, int] | None = None
     max_side: int | None = 640
     threshold: float = 0.1
-    background_method: str = "difference"
+    background_method: str = "shadow"
     shadow_range: tuple[float, float] = (0.5, 0.95)
     chroma_threshold: float = 0.05
     morph_kernel: int = 3
