@@ -147,7 +147,11 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
     as float32 equal to the bit to the tracker's own resize of the full-size frames
     (:func:`~mocap_torch.capture.png._shrink`), where that resize cost 3 ms of a
     640x480 four-camera frame. The settings returned then observe those frames at
-    the scale left (1).
+    the scale left (1). ``observe.background_method=auto`` becomes ``shadow`` for image files
+    and ``difference`` for videos: on a video-only capture (libx264, yuv420p) of our default
+    scene the shadow's colour test made a 60-frame run worse (Pelvis / LKnee / LAnkle 4.2 / 4.5
+    / 7.5 -> 4.8 / 6.1 / 9.5 cm), where on its PNG frames it made it better (with the plates
+    4.4 / 4.5 / 6.8 -> 4.1 / 4.5 / 5.4; without, 5.3 / 7.3 / 14.3 -> 4.5 / 5.0 / 8.3).
 
     Raises:
         ConfigError: a scale that gives a camera a fractional processing size.
@@ -166,6 +170,8 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
     if getattr(cfg.capture, "reduce", True) and n >= 2 and abs(1.0 / scale - n) < 1e-9 and capture.reduces(n):
         k = n
     observe = dataclasses.replace(s.observe, scale=scale * k, size=None, max_side=None)
+    if observe.background_method == "auto":  # the floor shadow out of image files' silhouettes; videos' colour is too coarse for its test
+        observe = dataclasses.replace(observe, background_method="difference" if capture.source == "videos" else "shadow")
     proc = [processing_size(w, h, scale)[0] for w, h in sizes]
     groups: dict = {}
     for name, (w, h), p in zip(capture.camera_names, sizes, proc):

@@ -814,6 +814,7 @@ def test_png_rows_of_every_filter_decode_as_pillow_does(tmp_path, monkeypatch, c
                 ref = png._read_image(path, (w, h), "image")
             assert np.array_equal(ref, img)  # the file says what it should, Pillow reads it
             for name, route in routes.items():
+                np.full(img.shape, 77, np.uint8)  # freed at once: a decoder that leaves pixels unwritten would likely get it, not the last route's image
                 with route():
                     assert np.array_equal(png._read_image(path, (w, h), "image"), img), (name, levels, filters)
     data = bytearray(_filtered_png(img, [5] + [0] * (h - 1)))

@@ -110,7 +110,11 @@ class ObserveSettings:
             it fits (a 1088x1920 video at 0.5 is processed at 0.25, 272x480); None:
             the scale as given. The default leaves 640x480 and 1280x720 cameras at 0.5.
         threshold, background_method, shadow_range, chroma_threshold: see
-            :func:`.background.subtract_background`.
+            :func:`.background.subtract_background`. ``background_method`` ``"auto"``
+            (the default) is ``"shadow"`` here; ``mocap-track`` makes it ``"difference"``
+            for a capture of videos (:func:`~mocap_torch.track.plan`), whose codecs keep
+            the colour at half resolution, so that the shadow's colour test takes the
+            subject's border for the plate's.
         morph_kernel: odd side of the clean-up's square (1: none).
         clean_masks: clean given masks too (they are taken as they are otherwise).
         edge_method, edge_threshold, edges, band: see :func:`.edges.edge_map`.
@@ -134,7 +138,7 @@ class ObserveSettings:
     size: tuple[int, int] | None = None
     max_side: int | None = 640
     threshold: float = 0.1
-    background_method: str = "shadow"
+    background_method: str = "auto"
     shadow_range: tuple[float, float] = (0.5, 0.95)
     chroma_threshold: float = 0.05
     morph_kernel: int = 3
@@ -173,7 +177,7 @@ class ObserveSettings:
         check_choice(self.edge_method, EDGE_METHODS, "edge_method")
         check_choice(self.edges, EDGE_MODES, "edges")
         check_choice(self.distance_method, DISTANCE_METHODS, "distance_method")
-        check_choice(self.background_method, BACKGROUND_METHODS, "background_method")
+        check_choice(self.background_method, (*BACKGROUND_METHODS, "auto"), "background_method")
         object.__setattr__(self, "max_distance", _check_max_distance(self.max_distance))
         check_positive(self.background_samples, "background_samples", integer=True)
         check_choice(self.silhouette, SILHOUETTE_SOURCES, "silhouette")
@@ -375,10 +379,11 @@ def _observe(images: torch.Tensor, masks, background, s: ObserveSettings, person
         bg = resize_images(background.to(images.device), (w, h))
         from ..scores import native  # the C library of the lattice kernel: on the CPU, the same booleans, several times faster
 
+        method = "shadow" if s.background_method == "auto" else s.background_method
         if bg.dtype == img.dtype and native.supports_images(img):
-            sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel, s.background_method, s.shadow_range, s.chroma_threshold)
+            sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel, method, s.shadow_range, s.chroma_threshold)
         else:
-            fg = _foreground(img, bg, s.threshold, s.background_method, s.shadow_range, s.chroma_threshold)
+            fg = _foreground(img, bg, s.threshold, method, s.shadow_range, s.chroma_threshold)
             sil = _clean(fg, s.morph_kernel)
         if source == "auto" and person is not None:
             sil = combine_person(sil, _person_masks(person, None, img, (w, h)), person_found, s.person_band)
