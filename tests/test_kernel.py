@@ -358,7 +358,10 @@ def test_native_observations_are_the_tensor_paths(C, case, monkeypatch):
     from mocap_torch.observe import observe
 
     images, bg = _plate_frame(C, case, seed=C)
-    settings = [dict(scale=1.0), dict(scale=1.0, morph_kernel=5, band=3, threshold=0.15, edge_threshold=0.03), dict(scale=1.0, morph_kernel=1, band=0)]
+    settings = [
+        dict(scale=1.0), dict(scale=1.0, morph_kernel=5, band=3, threshold=0.15, edge_threshold=0.03), dict(scale=1.0, morph_kernel=1, band=0),
+        dict(scale=1.0, background_method="difference"), dict(scale=1.0, background_method="difference", morph_kernel=5, band=3),
+    ]  # the default's plate method (auto: the shadow's) and the plain difference
     got = [observe(images, background=bg, **kw) for kw in settings]
     _no_native(monkeypatch)
     for kw, o in zip(settings, got):

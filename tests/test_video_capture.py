@@ -70,6 +70,21 @@ def video_scene(scene, tmp_path_factory):
     return encode_videos(scene, tmp_path_factory.mktemp("video") / "cap")
 
 
+def test_the_shadow_test_is_for_image_files(scene, video_scene):
+    """``observe.background_method=auto``, the default, is ``shadow`` for image files and ``difference`` for videos
+    (their codecs keep the colour at half resolution, which the shadow's colour test misreads); a method asked
+    for is kept."""
+    from mocap_torch.config import validate
+    from mocap_torch.track import plan
+
+    for path, auto, asked in ((scene, "shadow", "difference"), (video_scene, "difference", "shadow")):
+        cap = load_capture(path)
+        for extra, want in (((), auto), ((f"observe.background_method={asked}",), asked)):
+            cfg = _cfg(f"capture.path={path}", *extra)
+            assert plan(cfg, validate(cfg), cap)[0].observe.background_method == want, (path.name, extra)
+        cap.close()
+
+
 def test_video_capture_loads_in_step(scene, video_scene):
     cap = load_capture(video_scene)
     png = load_capture(scene)
