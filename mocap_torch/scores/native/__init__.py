@@ -335,7 +335,7 @@ def plate_silhouette_native(
     out = torch.empty((V, 1, H, W), dtype=torch.bool)
     if out.numel():
         lo, hi = shadow_range
-        c2 = torch.tensor(chroma_threshold * chroma_threshold, dtype=torch.float32).item()  # the tensor path's float32 scalar
+        c2 = float(chroma_threshold) * float(chroma_threshold)  # the tensor path's Python product, rounded to float32 by c_float as torch rounds it
         rc = lib.mocap_plate_silhouette(
             x.data_ptr(), b.data_ptr(), out.data_ptr(), V, C, H, W, float(threshold), kernel // 2, int(torch.get_num_threads()),
             int(method == "shadow"), float(lo), float(hi), c2,
