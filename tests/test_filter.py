@@ -302,3 +302,57 @@ def test_a_lost_leg_is_found_where_the_hull_puts_its_foot(world, hull_search):
     start = float((body.joints(lost[None])[0, ankle] - body.joints(truth[11:12])[0, ankle]).norm()) * 100
     assert start > 40.0
     assert (err < 8.0) if hull_search else (err > 20.0), err
+
+
+def test_translation_prediction_moves_only_the_root_across_the_floor(world):
+    """filter.predict: ``translation`` moves the particles' tx and ty on by the estimate's last change times
+    ``predict_gain`` (capped at one frame's step), nothing else; ``velocity`` every degree of freedom;
+    ``none`` nothing; and none of them before two estimates."""
+    body = world[0]
+    n = body.dof_names
+    tx, ty = n.index("tx"), n.index("ty")
+    q = body.clamp(body.zero_pose(4) + 0.05)
+    moved = {}
+    for predict in ("none", "velocity", "translation"):
+        f = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=4), 30.0, predict=predict, predict_gain=0.5)
+        assert torch.equal(f.predicted(q), q)  # no estimates yet
+        a = body.clamp(body.zero_pose(1)[0] + 0.05)
+        b = a.clone()
+        b[tx] += 0.04
+        b[ty] += 10.0  # far more than a frame's step: capped
+        b[n.index("lknee")] += 0.2
+        f.history = [a, b]
+        moved[predict] = f.predicted(q) - q
+    assert torch.equal(moved["none"], torch.zeros_like(q))
+    step = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=4), 30.0).step_size
+    t = moved["translation"]
+    assert torch.allclose(t[:, tx], torch.full((4,), 0.02, dtype=q.dtype))
+    assert torch.allclose(t[:, ty], step[ty].expand(4))
+    others = [d for d in range(body.D) if d not in (tx, ty)]
+    assert torch.equal(t[:, others], torch.zeros_like(t[:, others]))
+    v = moved["velocity"]
+    assert torch.allclose(v[:, [tx, ty]], t[:, [tx, ty]])
+    assert torch.allclose(v[:, n.index("lknee")], torch.full((4,), 0.1, dtype=q.dtype))
+
+
+def test_the_predicted_translation_keeps_the_pelvis_up_with_a_walk(world):
+    """A random walk's estimate trails a walking subject's pelvis along the way, forwards in time and
+    tracked back (the start pass's way back, ``filter.backward``); with the root's translation predicted it
+    does not. A straight walk at 2 m/s; the mean error along the travel, frames 5-28 of 30, in cm."""
+    body, cams = world[0], world[1]
+    truth = walk(body, 30)
+    truth[:, body.dof_names.index("tx")] = 1.5 + 2.0 * torch.arange(30, dtype=body.dtype) / 30
+    maps = [maps_for(body, truth[i : i + 1], cams) for i in range(30)]
+    for back in (False, True):
+        order = list(range(30))[::-1] if back else list(range(30))
+        trail = {}
+        for predict in ("none", "translation"):
+            f = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, seed=0, predict=predict)
+            f.backward = back
+            poses = torch.stack([f.step(maps[i]).pose for i in order])
+            p, g = body.joints(poses)[:, 0, :2], body.joints(truth[order])[:, 0, :2]
+            travel = g[2:] - g[:-2]
+            travel = travel / travel.norm(dim=-1, keepdim=True)
+            trail[predict] = float(-((p - g)[1:-1] * travel).sum(-1)[4:].mean() * 100)
+        assert trail["none"] > 0.3, (back, trail)
+        assert abs(trail["translation"]) < 0.5 * trail["none"], (back, trail)

@@ -25,6 +25,7 @@ from mocap_torch.track import _background, run
 FRAMES = 90  # the scene recorded: 3 s, so that a median over it sees the room behind the subject
 TRACKED = 60  # the frames tracked
 JOINTS = ("Pelvis", "LKnee", "LAnkle")
+SEEDS = (0, 1, 2)  # the tracking's seeds: each capture tracked with each
 RATIO, FLOOR_CM = 1.20, 1.0  # video within 20 % of the PNG run, plus 1 cm so that two ~5 cm runs are not compared on noise
 
 
@@ -136,15 +137,23 @@ def test_video_only_tracks_as_well_as_pngs(scene, video_scene, tmp_path):
 
     The plate it estimates differs from the true plate (by more than observe's threshold) in under 1 % of
     the pixels of every camera, where a ghost of the subject would cover 3-5 %. Tracked, the mean error of
-    Pelvis, LKnee and LAnkle together is within 20 % (+1 cm) of the PNG run's: one joint of one 60-frame
-    run moves by several cm with the smallest change of the images (the runs are chaotic).
+    Pelvis, LKnee and LAnkle together, its median over three seeds, is within 20 % (+1 cm) of the PNG runs':
+    one joint of one 60-frame run moves by several cm with the smallest change of the images (the runs are
+    chaotic). One seed alone did not tell: at seed 2 the video run's mean was 16.5 cm against the PNGs' 6.8
+    with filter.predict=none, 8.7 against 7.4 with translation; at seed 0, 5.4 against 4.7 and 7.6 against 4.8.
     """
     from PIL import Image
 
     common = [f"capture.frames={TRACKED}", "output.progress=false", "output.overlay_every=0", "output.plots=false"]
-    m_png = run(_cfg(f"capture.path={scene}", *common), tmp_path / "png")["metrics"]
-    out = tmp_path / "video"
-    m_vid = run(_cfg(f"capture.path={video_scene}", *common), out)["metrics"]
+    means = {"png": [], "video": []}
+    for seed in SEEDS:
+        for kind, path in (("png", scene), ("video", video_scene)):
+            m = run(_cfg(f"capture.path={path}", f"seed={seed}", *common), tmp_path / f"{kind}{seed}")["metrics"]
+            assert m["frames"] == TRACKED
+            cm = {j: m["joints_cm"][j]["mean"] for j in JOINTS}
+            print(f"\nseed {seed}, mean 3D error (cm), {kind}:", {j: round(e, 2) for j, e in cm.items()})
+            means[kind].append(float(np.mean(list(cm.values()))))
+    out = tmp_path / f"video{SEEDS[0]}"
     names = ["cam1.png", "cam2.png", "cam3.png", "cam4.png"]
     assert sorted(p.name for p in (out / "background").iterdir()) == names
     for n in names:
@@ -153,10 +162,5 @@ def test_video_only_tracks_as_well_as_pngs(scene, video_scene, tmp_path):
         off = (np.abs(est - np.asarray(true, np.float64) / 255).max(-1) > 0.1).mean()
         assert off < 0.01, (n, off)
     assert json.loads((out / "run.json").read_text())["skipped_cameras"] == {}
-    png_cm = {j: m_png["joints_cm"][j]["mean"] for j in JOINTS}
-    vid_cm = {j: m_vid["joints_cm"][j]["mean"] for j in JOINTS}
-    assert m_png["frames"] == m_vid["frames"] == TRACKED
-    print("\nmean 3D error (cm), PNGs + plates:", {j: round(e, 2) for j, e in png_cm.items()})
-    print("mean 3D error (cm), video only:   ", {j: round(e, 2) for j, e in vid_cm.items()})
-    png_mean, vid_mean = np.mean(list(png_cm.values())), np.mean(list(vid_cm.values()))
-    assert vid_mean <= RATIO * png_mean + FLOOR_CM, (vid_cm, png_cm)
+    png, vid = float(np.median(means["png"])), float(np.median(means["video"]))
+    assert vid <= RATIO * png + FLOOR_CM, means

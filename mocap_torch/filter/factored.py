@@ -42,7 +42,7 @@ from .resampling import Weights
 __all__ = ["FactoredFilter", "FilterSettings", "FrameResult", "initialise_pose", "initial_poses", "ESTIMATES", "PREDICTIONS", "ROOT_PARTS", "STARTS"]
 
 ESTIMATES = ("mean", "best")
-PREDICTIONS = ("none", "velocity")
+PREDICTIONS = ("none", "velocity", "translation")
 ROOT_PARTS = ("whole", "own")
 STARTS = ("search", "backward")
 
@@ -54,9 +54,15 @@ class FilterSettings:
     Attributes:
         estimate: ``"mean"`` (weighted mean, circular for the heading) or ``"best"``.
         orientation_lag: m, frames between the outputs whose displacement feeds O.
-        predict: ``"none"`` (random walk, as the paper) or ``"velocity"``
+        predict: ``"none"`` (random walk, as the paper), ``"velocity"``
             (before diffusion every particle moves on by the estimate's last
-            change times ``predict_gain``, capped at the max step).
+            change times ``predict_gain``, capped at the max step) or
+            ``"translation"``, the default (the same for the root's horizontal
+            position alone, ``tx`` and ``ty``). On the accuracy suite the
+            random walk's pelvis trailed the subject in the start pass's way
+            back (its error least with the estimate compared one frame later);
+            predicting every degree of freedom made the swinging limbs overshoot
+            (see the README, "Accuracy").
         predict_gain: see ``predict``.
         turn_speed: with O selected, a subject moving faster than this (m/s)
             while facing more than 120 degrees away from the direction of travel
@@ -145,7 +151,7 @@ class FilterSettings:
 
     estimate: str = "mean"
     orientation_lag: int = 5
-    predict: str = "none"
+    predict: str = "translation"
     predict_gain: float = 0.8
     turn_speed: float = 0.3
     lost_fit: float = 0.2
@@ -422,6 +428,22 @@ class FactoredFilter:
         q = self.body.clamp(pose.to(self.body.dtype).expand(n, -1).clone())
         return q, torch.zeros(n, dtype=self.body.dtype, device=self.body.device)
 
+    def predicted(self, q: torch.Tensor) -> torch.Tensor:
+        """The particles ``q`` moved on before the diffusion (``settings.predict``): by the estimate's last
+        change times ``predict_gain``, capped at one frame's step, in every degree of freedom
+        (``"velocity"``) or in the root's horizontal position alone (``"translation"``); ``q`` itself for
+        ``"none"`` or fewer than two estimates."""
+        cfg = self.settings
+        if cfg.predict == "none" or len(self.history) < 2:
+            return q
+        v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
+        v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
+        if cfg.predict == "translation":
+            keep = torch.zeros_like(v)
+            keep[list(self.body.position_dofs[:2])] = 1.0
+            v = v * keep
+        return self.body.clamp(q + v)
+
     def displacement(self) -> torch.Tensor | None:
         """``P_{t-1} - P_{t-1-m}`` of the torso position from the filter's own outputs, or None
         (in time's order: also while ``backward``)."""
@@ -589,13 +611,7 @@ class FactoredFilter:
         flipped = False
         disp = self.displacement()
         if starts is None:
-            q, lw = self.particles, self.log_w
-            if cfg.predict == "velocity" and len(self.history) >= 2:
-                # every degree of freedom moves on by the estimate's last change
-                # (damped): limbs keep swinging through the moment they cross
-                v = (self.history[-1] - self.history[-2]) * cfg.predict_gain
-                v = torch.maximum(torch.minimum(v, self.step_size), -self.step_size)
-                q = self.body.clamp(q + v)
+            q, lw = self.predicted(self.particles), self.log_w
             away = moving = False
             if disp is not None and "O" in self.likelihood.selected and self.history:
                 # the pseudo-observation's premise: people walk forwards. Facing away
