@@ -23,6 +23,7 @@ filter:
   limb_search: 0
   refine: none
   turn_persist: 1  # O's rule at once, as when the README's tables of this experiment were measured
+  predict: none  # the paper's random walk (the default predicts the root's translation since stop 39)
 
 hydra:
   sweep:
