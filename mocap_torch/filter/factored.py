@@ -60,9 +60,9 @@ class FilterSettings:
             ``"translation"``, the default (the same for the root's horizontal
             position alone, ``tx`` and ``ty``). On the accuracy suite the
             random walk's pelvis trailed the subject in the start pass's way
-            back (its error least with the estimate compared one frame later);
-            predicting every degree of freedom made the swinging limbs overshoot
-            (see the README, "Accuracy").
+            back (as close to the truth one frame later as at its own frame,
+            where the limbs were closest at theirs); predicting every degree of
+            freedom made the swinging limbs overshoot (see the README, "Accuracy").
         predict_gain: see ``predict``.
         turn_speed: with O selected, a subject moving faster than this (m/s)
             while facing more than 120 degrees away from the direction of travel
