@@ -356,3 +356,31 @@ def test_the_predicted_translation_keeps_the_pelvis_up_with_a_walk(world):
             trail[predict] = float(-((p - g)[1:-1] * travel).sum(-1)[4:].mean() * 100)
         assert trail["none"] > 0.3, (back, trail)
         assert abs(trail["translation"]) < 0.5 * trail["none"], (back, trail)
+
+
+@pytest.mark.parametrize("judge", ["scores", "both"])
+def test_a_walk_read_backwards_turns_the_subject_only_where_the_images_agree(world, judge):
+    """The turn test (``turn_every``) on a walk tracked facing the right way whose displacement reads
+    backwards (the outputs ``lag`` frames back moved 0.5 m ahead, as a step backwards would make it, or
+    the estimate's jitter): judged by the fused score (``turn_judge=scores``) O's walking direction turns
+    the subject around, against the silhouettes; with ``both`` the turned set must not explain the images
+    (P and C) worse by the margin either, and the subject keeps facing the right way."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, turn_persist=1, turn_judge=judge)
+    filt.reset(truth[0])
+    for m in maps[1:10]:
+        assert not filt.step(m).turned
+    lag, (tx, ty, _) = filt.settings.orientation_lag, body.position_dofs
+    h = float(truth[9, body.heading_dof])
+    turned = []
+    for m in maps[10:14]:
+        k = -1 - lag  # the next step's displacement starts there
+        filt.history[k] = filt.history[k].clone()
+        filt.history[k][tx] += 0.5 * np.cos(h)
+        filt.history[k][ty] += 0.5 * np.sin(h)
+        turned.append(filt.step(m).turned)
+    err = float(_heading_error_deg(body, filt.history[-1][None], truth[13:14]).max())
+    if judge == "scores":
+        assert any(turned) and err > 90.0, (turned, err)
+    else:
+        assert not any(turned) and err < 45.0, (turned, err)

@@ -45,6 +45,7 @@ ESTIMATES = ("mean", "best")
 PREDICTIONS = ("none", "velocity", "translation")
 ROOT_PARTS = ("whole", "own")
 STARTS = ("search", "backward")
+TURN_JUDGES = ("scores", "both")
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,13 @@ class FilterSettings:
             score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every`` and ``search_every``.
+        turn_judge: how the turned set of ``turn_every`` (and a periodic search's) is judged:
+            ``"scores"``, by the fused score alone (P, C and O); ``"both"``, the default, by it and
+            by the images' terms without O (P and C, with K where selected): the later set must
+            not explain the images worse by ``turn_margin`` either. O's premise, people walk
+            forwards, fails where they step backwards: on the accuracy suite a subject starting
+            to walk stepped backwards, and the set O turned around won on the fused score while
+            the model's overlap with the silhouettes fell (see the README).
         turn_persist: O's rule and the periodic test above act only once their condition (facing away
             from the travel; moving along the front-back axis) has held this many frames in a row:
             a side step read through the estimate's jitter looks like a step backwards for a frame
@@ -166,6 +174,7 @@ class FilterSettings:
     init_turns: bool = True
     turn_every: int = 10
     turn_margin: float = 5.0
+    turn_judge: str = "both"
     turn_persist: int = 3
     search_every: int = 0
     start: str = "backward"
@@ -191,6 +200,7 @@ class FilterSettings:
         check_choice(self.root_parts, ROOT_PARTS, "root_parts")
         check_choice(self.limb_parts, ROOT_PARTS, "limb_parts")
         check_choice(self.start, STARTS, "start")
+        check_choice(self.turn_judge, TURN_JUDGES, "turn_judge")
         for k in ("limb_search", "hull_search", "turn_every", "search_every"):
             v = getattr(self, k)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
@@ -654,11 +664,14 @@ class FactoredFilter:
             pose, q, obj = self._refine(self._estimate(q, lw), q, lw, maps, disp, judge=len(starts) > 1)
             t_ref += time.perf_counter() - t0
             t_diff, t_lik = t_diff + td, t_lik + tl
+            img = None
+            if len(starts) > 1 and cfg.turn_judge == "both":  # the images' own say, without O
+                img = float(self.likelihood.objective(pose[None], maps, displacement=disp, use_orientation=False)[0])
             # a later hypothesis must explain the frame better by the margin (the search's best pose by any)
             margin = 0.0 if (k == 0 or reinit) else cfg.turn_margin
-            if best is None or obj < best[0] - margin:
-                best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned, searched)
-        _, pose, q, lw, self.stages, turned, searched = best
+            if best is None or (obj < best[0] - margin and (img is None or best[7] is None or img < best[7] + margin)):
+                best = (obj if obj is not None else 0.0, pose, q, lw, stages, turned, searched, img)
+        _, pose, q, lw, self.stages, turned, searched, _ = best
         flipped = flipped or turned
         if flipped:  # the travel is judged against the new heading from here
             self._away_for = self._along_for = 0
