@@ -21,6 +21,7 @@ filter:
   refine: none
   turn_persist: 1  # O's rule at once, as when the README's tables of this experiment were measured
   predict: none  # the paper's random walk (the default predicts the root's translation since stop 39)
+  turn_judge: scores  # the turned set judged by the fused score alone, as when the README's tables were measured
 
 hydra:
   sweep:
