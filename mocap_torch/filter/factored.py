@@ -111,7 +111,7 @@ class FilterSettings:
             filtered from the particles turned around (:meth:`~mocap_torch.body.BodyModel.turned_around`:
             180 degrees about the vertical, the limbs exchanged), and the turned set is kept when
             its estimate explains the frame better by more than ``turn_margin`` (the fused log
-            score, P, C and O, of the estimates as refined). 0: never, and O's rule turns
+            score, P, C and O, of the estimates as refined; and see ``turn_judge``). 0: never, and O's rule turns
             outright. Tested during side steps too, it raised their errors (see the README).
         turn_margin: see ``turn_every`` and ``search_every``.
         turn_judge: how the turned set of ``turn_every`` (and a periodic search's) is judged:
