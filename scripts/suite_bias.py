@@ -25,6 +25,11 @@ one), ``off`` (an ankle more than 15 cm off otherwise) and ``on`` (both within 1
 Then, over the frames where the truth's Pelvis stands (slower than
 0.1 m/s over 5 frames), how often the estimate's moves faster than 0.3 and 0.6 m/s over
 the same 5 frames (the jitter that O's rule, ``filter.turn_speed``, may read as walking).
+
+Last, the Pelvis across the floor against the truth one frame later, at its own frame and one
+frame earlier, in the way back (the frames ``run.json``'s ``start_frames_taken`` says the run took
+from the start pass tracked back to the first) and after it: a filter that trails the subject is
+closer to the truth of the frame before in its own direction of time (one frame later on the way back).
 """
 
 from __future__ import annotations
@@ -86,6 +91,20 @@ def run_bias(run: Path, truth_path: Path) -> dict | None:
     speed = lambda x: np.linalg.norm(x[lag:, p, :2] - x[:-lag, p, :2], axis=-1) * est.rate / lag  # noqa: E731
     still = speed(g) < 0.1
     out["still_speeds"] = speed(e)[still] if len(e) > lag else np.zeros(0)
+    # the pelvis across the floor against the truth one frame later, at its own frame and one frame earlier
+    # (frame i's estimate against the truth's i + 1, i, i - 1), in the way back (the frames the run took from
+    # the start pass tracked back to the first: run.json's start_frames_taken) and after it
+    meta = run / "run.json"
+    n = int(json.loads(meta.read_text()).get("start_frames_taken") or 0) if meta.is_file() else 0
+    n = min(n, len(e))
+    ep, gp = e[:, p, :2], g[:, p, :2]
+    out["trail"] = {}
+    for part, (lo, hi) in (("back", (0, n)), ("after", (n, len(e)))):
+        if hi - lo >= 3:
+            a, b = ep[lo:hi], gp[lo:hi]
+            out["trail"][part] = (
+                np.linalg.norm(a[:-1] - b[1:], axis=-1), np.linalg.norm(a - b, axis=-1), np.linalg.norm(a[1:] - b[:-1], axis=-1)
+            )
     return out
 
 
@@ -122,6 +141,11 @@ def main(argv=None) -> int:
                 print("  frames by kind (share of the frames / of the summed LAnkle error): " + ", ".join(
                     f"{k} {100 * np.mean(kinds == k):.0f} / {100 * la_err[kinds == k].sum() / la_err.sum():.0f} %"
                     for k in ("away", "exchanged", "one leg", "off", "on")))  # fmt: skip
+                for part, what in (("back", "in the way back (the start pass's frames the run takes)"), ("after", "after the way back")):
+                    t = [r["trail"][part] for r in sel if part in r["trail"]]
+                    if t:
+                        later, own, earlier = (100 * np.concatenate([x[k] for x in t]).mean() for k in range(3))
+                        print(f"  the pelvis across the floor {what}, against the truth one frame later / at its own frame / one frame earlier: {later:.2f} / {own:.2f} / {earlier:.2f} cm")
                 v = np.concatenate([r["still_speeds"] for r in sel])
                 if v.size:
                     print(f"  the estimate's speed while the truth stands ({v.size} frames): > 0.3 m/s on {100 * np.mean(v > 0.3):.0f} %, > 0.6 m/s on {100 * np.mean(v > 0.6):.0f} %")

@@ -139,3 +139,33 @@ def test_suite_bias_counts_the_frames_facing_away(tmp_path):
     write_trc(tmp_path / "run" / "trajectory.trc", Trc(names, est, 30.0))
     v = bias.run_bias(tmp_path / "run", tmp_path / "truth.trc")["still_speeds"]
     assert v.size == F - 5 and int((v > 0.6).sum()) == 2 and float(v.max()) == pytest.approx(0.15 * 30 / 5)
+
+
+def test_suite_bias_sees_a_pelvis_that_trails_on_the_way_back(tmp_path):
+    """scripts/suite_bias.py's ``trail``: on the frames the run took from the way back (``start_frames_taken``)
+    an estimate that is the truth one frame later is closest to that frame's truth; after it, where the
+    estimate is the truth, closest at its own frame."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    from mocap_torch.capture import Trc, write_trc
+
+    spec = importlib.util.spec_from_file_location("suite_bias", Path(__file__).resolve().parents[1] / "scripts" / "suite_bias.py")
+    bias = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bias)
+    names = ["Pelvis", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle"]
+    F, n = 30, 12
+    base = np.array([[0, 0, 1.0], [0, 0.1, 1.0], [0, -0.1, 1.0], [0.05, 0.1, 0.5], [0.05, -0.1, 0.5], [0, 0.1, 0.1], [0, -0.1, 0.1]])
+    truth = base[None] + np.linspace(0, 1.2, F)[:, None, None] * np.array([1.0, 0, 0])  # 1.2 m in 30 frames
+    est = truth.copy()
+    est[:n] = truth[1 : n + 1]  # the way back trails: frame i where the subject is at i + 1
+    write_trc(tmp_path / "truth.trc", Trc(names, truth, 30.0))
+    (tmp_path / "run").mkdir()
+    write_trc(tmp_path / "run" / "trajectory.trc", Trc(names, est, 30.0))
+    (tmp_path / "run" / "run.json").write_text(json.dumps({"start_frames_taken": n}))
+    t = bias.run_bias(tmp_path / "run", tmp_path / "truth.trc")["trail"]
+    later, own, earlier = (float(x.mean()) for x in t["back"])
+    assert later < 1e-6 and own == pytest.approx(1.2 / (F - 1)) and earlier == pytest.approx(2.4 / (F - 1))
+    later, own, earlier = (float(x.mean()) for x in t["after"])
+    assert own < 1e-6 and later == pytest.approx(1.2 / (F - 1)) and earlier == pytest.approx(1.2 / (F - 1))
