@@ -211,6 +211,26 @@ def test_a_subject_tracked_facing_the_wrong_way_is_turned_around(world, turn_eve
         assert err.min() > 90.0, err
 
 
+def _walked_facing_the_right_way(world, **settings):
+    """A PCO filter of ``settings`` started on the truth and stepped through frames 1-9 of the walk, never turned."""
+    body, cams, truth, maps = world
+    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, **settings)
+    filt.reset(truth[0])
+    for m in maps[1:10]:
+        assert not filt.step(m).turned
+    return filt
+
+
+def _read_backwards(filt, truth, k: int) -> None:
+    """The filter's output ``k`` (an index of its history) moved 0.5 m ahead along the walk's heading at frame 9:
+    the displacement that starts there reads as a step backwards."""
+    body = filt.body
+    (tx, ty, _), h = body.position_dofs, float(truth[9, body.heading_dof])
+    filt.history[k] = filt.history[k].clone()
+    filt.history[k][tx] += 0.5 * np.cos(h)
+    filt.history[k][ty] += 0.5 * np.sin(h)
+
+
 @pytest.mark.parametrize("persist", [1, 3])
 def test_a_step_backwards_misread_for_two_frames_turns_the_subject_only_at_once(world, persist):
     """O's rule (``turn_every=0``: it turns outright) on a walk tracked facing the right way, whose
@@ -218,16 +238,10 @@ def test_a_step_backwards_misread_for_two_frames_turns_the_subject_only_at_once(
     a side step read through the estimate's jitter may): acting at once (``turn_persist=1``) it turns the
     subject around; waiting for three frames in a row (``turn_persist=3``) it never does."""
     body, cams, truth, maps = world
-    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, turn_every=0, turn_persist=persist)
-    filt.reset(truth[0])
-    for m in maps[1:10]:
-        assert not filt.step(m).turned
-    lag, (tx, ty, _) = filt.settings.orientation_lag, body.position_dofs
-    h = float(truth[9, body.heading_dof])
+    filt = _walked_facing_the_right_way(world, turn_every=0, turn_persist=persist)
+    lag = filt.settings.orientation_lag
     for k in (-1 - lag, -lag):  # the next two steps' displacements start there
-        filt.history[k] = filt.history[k].clone()
-        filt.history[k][tx] += 0.5 * np.cos(h)
-        filt.history[k][ty] += 0.5 * np.sin(h)
+        _read_backwards(filt, truth, k)
     turned = [filt.step(m).turned for m in maps[10:16]]
     if persist == 1:
         assert turned[0], turned
@@ -366,18 +380,10 @@ def test_a_walk_read_backwards_turns_the_subject_only_where_the_images_agree(wor
     the subject around, against the silhouettes; with ``both`` the turned set must not explain the images
     (P and C) worse by the margin either, and the subject keeps facing the right way."""
     body, cams, truth, maps = world
-    filt = FactoredFilter(body, Likelihood(body, scores="PCO"), make_diffusion("adaptive", particles=50), 30.0, turn_persist=1, turn_judge=judge)
-    filt.reset(truth[0])
-    for m in maps[1:10]:
-        assert not filt.step(m).turned
-    lag, (tx, ty, _) = filt.settings.orientation_lag, body.position_dofs
-    h = float(truth[9, body.heading_dof])
+    filt = _walked_facing_the_right_way(world, turn_persist=1, turn_judge=judge)
     turned = []
     for m in maps[10:14]:
-        k = -1 - lag  # the next step's displacement starts there
-        filt.history[k] = filt.history[k].clone()
-        filt.history[k][tx] += 0.5 * np.cos(h)
-        filt.history[k][ty] += 0.5 * np.sin(h)
+        _read_backwards(filt, truth, -1 - filt.settings.orientation_lag)  # the next step's displacement starts there
         turned.append(filt.step(m).turned)
     err = float(_heading_error_deg(body, filt.history[-1][None], truth[13:14]).max())
     if judge == "scores":
