@@ -170,8 +170,7 @@ def plan(cfg, s: TrackSettings, capture) -> tuple[TrackSettings, int]:
     if getattr(cfg.capture, "reduce", True) and n >= 2 and abs(1.0 / scale - n) < 1e-9 and capture.reduces(n):
         k = n
     observe = dataclasses.replace(s.observe, scale=scale * k, size=None, max_side=None)
-    if observe.background_method == "auto":  # the floor shadow out of image files' silhouettes; videos' colour is too coarse for its test
-        observe = dataclasses.replace(observe, background_method="difference" if capture.source == "videos" else "shadow")
+    observe = dataclasses.replace(observe, background_method=observe.plate_method(videos=capture.source == "videos"))
     proc = [processing_size(w, h, scale)[0] for w, h in sizes]
     groups: dict = {}
     for name, (w, h), p in zip(capture.camera_names, sizes, proc):

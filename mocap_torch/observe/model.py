@@ -184,6 +184,14 @@ class ObserveSettings:
         if not isinstance(self.person_band, int) or self.person_band < 0:
             raise ValueError(f"person_band must be a non-negative integer, got {self.person_band!r}")
 
+    def plate_method(self, videos: bool = False) -> str:
+        """The ``background_method`` the plate is compared with: ``"auto"`` is ``"difference"`` for a capture
+        of ``videos`` (their codecs' half-resolution colour misleads the shadow's test) and ``"shadow"``
+        otherwise; any other method as it is."""
+        if self.background_method != "auto":
+            return self.background_method
+        return "difference" if videos else "shadow"
+
     def resolution(self, width: int, height: int) -> tuple[tuple[int, int], float]:
         """The processing size ``(w, h)`` and scale for ``width x height`` input (:func:`.resize.processing_size`)."""
         if self.size is not None:
@@ -379,7 +387,7 @@ def _observe(images: torch.Tensor, masks, background, s: ObserveSettings, person
         bg = resize_images(background.to(images.device), (w, h))
         from ..scores import native  # the C library of the lattice kernel: on the CPU, the same booleans, several times faster
 
-        method = "shadow" if s.background_method == "auto" else s.background_method
+        method = s.plate_method()
         if bg.dtype == img.dtype and native.supports_images(img):
             sil = native.plate_silhouette_native(img, bg, s.threshold, s.morph_kernel, method, s.shadow_range, s.chroma_threshold)
         else:
