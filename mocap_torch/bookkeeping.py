@@ -125,6 +125,7 @@ _LATER_KEYS = {
     ("body", "shape_spread"): 0.2,  # the shape fit's bound, fixed before it was an option
     ("body", "shape_groups"): ["thigh+shin"],  # the legs only, fixed before it was an option
     ("body", "shape_trade"): None,  # the legs' factor alone, the trunk left, as before it was an option
+    ("body", "shape_girth"): "keep",  # the girth not measured from the silhouettes' area
     ("likelihood", "p_max"): None,  # the paper's P uncapped
     ("likelihood", "floor"): None,  # no floor term
     ("filter", "ensemble"): 1,  # one filter
@@ -134,7 +135,7 @@ _DEPENDENT = {
     ("filter", "refine"): ("refine_steps", "refine_step_size", "refine_k", "refine_prior", "refine_blur"),
     ("filter", "limb_search"): ("limb_parts",),
     ("filter", "turn_every"): ("turn_margin",),
-    ("body", "shape"): ("shape_seconds", "shape_frames", "shape_spread", "shape_groups", "shape_trade"),
+    ("body", "shape"): ("shape_seconds", "shape_frames", "shape_spread", "shape_groups", "shape_trade", "shape_girth"),
 }
 
 

@@ -98,6 +98,7 @@ class BodyConfig:
     shape_frames: int = 8  # auto: frames spread over them that the fit uses
     shape_spread: float = 0.2  # auto: each fitted factor within 1 +- this of the table's
     shape_groups: list = field(default_factory=lambda: ["thigh+shin"])  # auto: the segments fitted, e.g. [thigh+shin,trunk]: one factor per group, shared by its "+"-joined segments
+    shape_girth: str = "keep"  # auto: keep (the table's, or the fit's where girth is in shape_groups) | area: set first so that the model covers as many pixels as the silhouettes (measured well, tracked no better: README)
     shape_trade: Optional[str] = None  # auto: a segment (trunk) whose factor moves against the groups' so that the stature stays; None: the groups alone
 
 
@@ -215,6 +216,8 @@ def settings(cfg) -> TrackSettings:
         _build("", check_positive, value=body["height"], what="body.height")
     _build("body.", check_positive, value=body["shape_seconds"], what="shape_seconds")
     _build("body.", check_positive, value=body["shape_frames"], what="shape_frames", integer=True)
+    if body.get("shape_girth", "keep") not in ("keep", "area"):
+        raise ConfigError(f"body.shape_girth: choose keep or area, got {body.get('shape_girth')!r}")
     rate = body.get("shape_rate", 30.0)
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (rate >= 0 and math.isfinite(rate)):
         raise ConfigError(f"body.shape_rate: must be 0 (every frame) or a rate in frames a second, got {rate!r}")

@@ -37,7 +37,7 @@ from .scores import FrameMaps, FrameStack, Likelihood
 from .scores.likelihood import compile_function
 from .scores import native
 
-__all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "smooth_silhouette", "ShapeFit", "Adam"]
+__all__ = ["RefineSettings", "REFINE_MODES", "refine_poses", "fit_shape", "girth_from_area", "smooth_silhouette", "ShapeFit", "Adam"]
 
 REFINE_MODES = ("none", "estimate", "topk")
 
@@ -262,6 +262,10 @@ class ShapeFit:
         height: the body's size before the fit (set by :meth:`~mocap_torch.tracker.Tracker.calibrate_shape`):
             ``given_m`` (its stature as given), ``measured_m`` (the silhouettes' height, or None)
             and ``scaled`` (the factor applied to every length, 1 when none).
+        girth: the body's girth from the silhouettes' area before the fit (set by
+            :meth:`~mocap_torch.tracker.Tracker.calibrate_shape` with ``girth="area"``): ``given``
+            (its girth factor before), ``measured`` (after; None where not measured) and ``area_ratio``
+            (the model's area over the silhouettes' at the given girth). Empty when not asked.
     """
 
     shape: dict
@@ -270,6 +274,65 @@ class ShapeFit:
     lengths: dict
     frames: tuple = ()
     height: dict = dataclasses.field(default_factory=dict)
+    girth: dict = dataclasses.field(default_factory=dict)
+
+
+@torch.no_grad()
+def girth_from_area(
+    likelihood: Likelihood,
+    poses: torch.Tensor,
+    maps: list[FrameMaps],
+    min_area: float = 50.0,
+    iterations: int = 4,
+    bounds: tuple[float, float] = (0.6, 1.6),
+    lattice: tuple[int, int, int] = (10, 7, 10),
+) -> tuple[float | None, float | None]:
+    """The body's girth factor at which the model covers as many pixels as the silhouettes do at ``poses``.
+
+    Per frame, the model's area (the union of its parts, hidden points left out, read on
+    :func:`fit_shape`'s finer ``lattice``) over the silhouettes', summed over the cameras that see
+    the subject (more than ``min_area`` pixels; two at least); the median frame's ratio decides.
+    An area is nearly linear in the girth and changes little with the pose, so each of
+    ``iterations`` steps divides the girth by that ratio, within ``bounds`` (factors of the
+    table's). On the tracker's coarser lattice an inner point's whole cell counts, and the
+    girths of full-body subjects drawn at 0.8 and 1.3 (as ``tests/test_shape.py`` draws them) came
+    out 0.74 and 1.33; on this one 0.79 and 1.28.
+
+    Returns ``(girth, ratio)``: ``ratio`` at the body's girth as it was; ``(None, None)`` with fewer
+    than three such frames. The body keeps its girth.
+    """
+    body = likelihood.body
+    given = body.shape["girth"]
+    likelihood = Likelihood(body, dataclasses.replace(likelihood.settings, n_along=lattice[0], n_across=lattice[1], n_outline=lattice[2]))
+
+    def ratio() -> float | None:
+        r = []
+        for q, m in zip(poses, maps):
+            seen = m.silhouette_area.reshape(-1) > min_area
+            if m.camera_weight is not None:
+                seen = seen & (m.camera_weight.reshape(-1) > 0)
+            if int(seen.sum()) < 2:
+                continue
+            area = likelihood.overlap(q[None].to(body.dtype), m).area.reshape(-1)
+            r.append(float(area[seen].sum() / m.silhouette_area.reshape(-1)[seen].to(area.dtype).sum()))
+        return sorted(r)[len(r) // 2] if len(r) >= 3 else None
+
+    try:
+        first = r = ratio()
+        if r is None or not (math.isfinite(r) and r > 0):
+            return None, None
+        g = given
+        for _ in range(iterations):
+            if abs(r - 1.0) < 0.01:
+                break
+            g = min(max(g / r, bounds[0]), bounds[1])
+            body.set_shape({**body.shape, "girth": g})
+            r = ratio()
+            if r is None or not (math.isfinite(r) and r > 0):
+                return None, first
+        return g, first
+    finally:
+        body.set_shape({**body.shape, "girth": given})
 
 
 def _stature(body, shape: torch.Tensor) -> float:

@@ -313,7 +313,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
     if trade is not None and any(trade in g for g in groups):  # asked to be fitted: its own factor, not the groups' trade
         log.info("body shape: %s fitted on its own (body.shape_groups), not traded for the other groups (body.shape_trade)", trade)
         trade = None
-    fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames), spread=float(b.shape_spread), height=height,
+    fit = tracker.calibrate_shape(batches, frames=int(b.shape_frames), spread=float(b.shape_spread), height=height, girth=str(getattr(b, "shape_girth", "keep")),
                                   groups=groups, trade=trade, stride=stride, resume=resume)
     seconds = time.perf_counter() - t0
     if fit is None:
@@ -325,7 +325,7 @@ def _body_shape(cfg, tracker: Tracker, capture, start: int, stop: int, device, o
         (log.warning if height == "check" else log.info)(
             "body height: the silhouettes show a subject %.2f m tall (the top of their hull); %s (a body %.2f m tall): "
             "the body is scaled by %.3f (set body.height to keep a height)", h["measured_m"], said, h["given_m"], h["scaled"])  # fmt: skip
-    record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h)
+    record = write_shape(out / "body_shape.json", tracker.body, fit.frames, fit.objective, seconds, height=h, girth=fit.girth)
     lengths = ", ".join(f"{k} {v:.3f}" for k, v in record["lengths_m"].items())
     every = "" if stride == 1 else f" (one in {stride} tracked: body.shape_rate={float(b.shape_rate):g})"
     log.info("body shape: fitted on %d frames of the first %d%s in %.1f s (body_shape.json): %s m", len(fit.frames), n, every, seconds, lengths)

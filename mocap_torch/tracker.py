@@ -35,7 +35,7 @@ from .config import TrackSettings, settings as track_settings
 from .filter import FactoredFilter
 from .observe import ObservationModel
 from .observe.person import PersonDetections, agrees_with_estimate, consistent_views, map_keypoints
-from .refine import ShapeFit, fit_shape
+from .refine import ShapeFit, fit_shape, girth_from_area
 from .render.occluders import obstacle_depth
 from .scores import FrameMaps, Likelihood
 from .uncertainty import factor_spread, joint_factors
@@ -223,7 +223,7 @@ class Tracker:
         self._last_joints = None
         self.frames = 0
 
-    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", stride: int = 1, resume: bool = False, **fit) -> ShapeFit | None:
+    def calibrate_shape(self, batches, frames: int = 8, min_cameras: int = 2, height: str = "keep", girth: str = "keep", stride: int = 1, resume: bool = False, **fit) -> ShapeFit | None:
         """The subject's proportions from the first frames: tracks ``batches`` (frame batches of the
         capture's start), fits the body's shape to ``frames`` of them spread over it, takes it, and resets.
 
@@ -239,7 +239,12 @@ class Tracker:
         than 10 % (a height a capture's ``scene.toml`` states: a generator may state the
         first frame's, crouched); ``"measure"``: always (no height known). The body is then
         scaled (every length and the girth) before the fit; ``ShapeFit.height`` says what was
-        measured and used. With the filter's ``start="backward"`` the
+        measured and used.
+
+        ``girth``: ``"area"``: the body's girth is then set so that its silhouettes, at the
+        frames' poses, cover as many pixels as the subject's do (:meth:`_measure_girth`), before
+        the fit (which may move it further where ``girth`` is in its groups); ``"keep"``: not.
+        ``ShapeFit.girth`` says what was measured. With the filter's ``start="backward"`` the
         particles are then tracked back through those batches, from the last to the first,
         and the next :meth:`step` (the first batch again) starts from the estimate at the
         first instead of a search.
@@ -274,8 +279,9 @@ class Tracker:
             pick = sorted(set(torch.linspace(0, len(seen) - 1, min(frames, len(seen))).round().long().tolist()))
             poses = torch.stack([seen[i][1] for i in pick])
             poses, sized = self._measure_height(poses, [seen[i][0] for i in pick], height)
+            girthed = self._measure_girth(poses, [seen[i][0] for i in pick], girth)
             result = fit_shape(self.likelihood, poses, [seen[i][0] for i in pick], unit, **fit)
-            result.height = sized
+            result.height, result.girth = sized, girthed
             result.frames = tuple(int(seen[i][2]) for i in pick)
             self.body.set_shape(result.shape)
             start = self._track_back(every, indices if before is not None else None) if backward else None  # from the pass's last state, in the fitted body
@@ -380,6 +386,18 @@ class Tracker:
             poses = self.body.clamp(poses)
             record["scaled"] = round(r, 4)
         return poses, record
+
+    def _measure_girth(self, poses: torch.Tensor, maps: list, mode: str) -> dict:
+        """:meth:`calibrate_shape`'s ``girth``: with ``"area"``, the body's girth factor set by
+        :func:`~mocap_torch.refine.girth_from_area` on the frames ``poses``/``maps``; returns the record."""
+        check_choice(mode, ("keep", "area"), "girth")
+        if mode == "keep":
+            return {}
+        given = self.body.shape["girth"]
+        girth, ratio = girth_from_area(self.likelihood, poses, maps, self.filter.settings.min_silhouette)
+        if girth is not None:
+            self.body.set_shape({**self.body.shape, "girth": girth})
+        return {"given": round(given, 4), "measured": None if girth is None else round(girth, 4), "area_ratio": None if ratio is None else round(ratio, 4)}
 
     def step(self, images: torch.Tensor, masks: torch.Tensor | None = None, present: torch.Tensor | None = None, index: int | None = None, skipped=()) -> TrackedFrame:
         """Track one frame of images ``(V, C, H, W)`` (and masks ``(V, 1, H, W)``); ``present (V,)`` False for absent cameras.

@@ -8,7 +8,7 @@ import torch
 
 from _synthetic import maps_for, room_cameras, walk
 from mocap_torch.body import load_body, read_shape, write_shape
-from mocap_torch.refine import fit_shape
+from mocap_torch.refine import fit_shape, girth_from_area
 from mocap_torch.scores import FrameStack, Likelihood
 
 
@@ -42,7 +42,10 @@ def test_shape_is_differentiable_and_set_in_place():
 def test_shape_file_round_trip(tmp_path):
     body = load_body("paper8", height=1.8, shape={"thigh": 1.05, "trunk": 0.95})
     rec = write_shape(tmp_path / "body_shape.json", body, [0, 5], (10.0, 8.0), 1.5)
-    assert rec["lengths_m"]["thigh"] == pytest.approx(body.segment_lengths()["thigh"], abs=1e-5)
+    assert rec["lengths_m"]["thigh"] == pytest.approx(body.segment_lengths()["thigh"], abs=1e-5) and "girth_area" not in rec
+    girth = {"given": 1.0, "measured": 1.1, "area_ratio": 0.91}
+    assert write_shape(tmp_path / "g.json", body, [0], (1.0, 1.0), 0.1, girth=girth)["girth_area"] == girth
+    assert json.loads((tmp_path / "g.json").read_text())["girth_area"] == girth
     other = load_body("paper8", height=1.8)
     other.set_shape(read_shape(tmp_path / "body_shape.json", other))
     assert other.segment_lengths() == pytest.approx(body.segment_lengths(), abs=1e-4)
@@ -119,6 +122,33 @@ def test_the_trunk_traded_for_the_legs_keeps_the_stature():
     assert abs(_stature(model, torch.tensor([fit.shape[n] for n in names], dtype=model.dtype)) - model.stature()) < 0.015
     with pytest.raises(ValueError, match="not a segment"):
         fit_shape(Likelihood(model, scores="PC"), q0[:2], maps[:2], model.max_step(30.0), trade="arm")
+
+
+@pytest.mark.parametrize("girth", [0.85, 1.25])
+def test_the_girth_comes_from_the_silhouettes_area(girth):
+    """A full-body subject drawn girthier or slimmer than the table (the suite's girths span 0.8-1.3), its poses
+    known to a few centimetres and degrees: the area-matched girth comes within 0.04 of the truth; the body
+    keeps its own girth. With fewer than three frames seen by two cameras there is nothing to measure."""
+    torch.set_num_threads(1)
+    subject = load_body("full", shape={"girth": girth})
+    cams = room_cameras(320, 240)
+    model = load_body("full")
+    q = model.zero_pose(6)
+    n = model.dof_names
+    q[:, n.index("tx")] = torch.linspace(2.0, 3.5, 6)
+    q[:, n.index("ty")] = 3.0
+    q[:, n.index("tz")] = subject.standing_height - 0.02
+    q[:, n.index("heading")] = torch.linspace(-0.5, 0.5, 6)
+    maps = [maps_for(subject, q[i : i + 1], cams) for i in range(len(q))]
+    off = q.clone()  # the filter's estimates: 3 cm and 0.1 rad off
+    off[:, n.index("tx")] += 0.03
+    off[:, n.index("heading")] += 0.1
+    lik = Likelihood(model, scores="PC")
+    g, ratio = girth_from_area(lik, off, maps)
+    assert g == pytest.approx(girth, abs=0.04) and ratio == pytest.approx(1 / girth, rel=0.1)
+    assert model.shape["girth"] == 1.0  # measured, not taken
+    empty = [dataclasses.replace(m, silhouette_area=torch.zeros_like(m.silhouette_area)) for m in maps]
+    assert girth_from_area(lik, off, empty) == (None, None)
 
 
 @pytest.mark.parametrize("share_cameras", [True, False])

@@ -62,6 +62,7 @@ def test_outputs(tracked):
     # scene.toml's height checked against the silhouettes' (the hull's top): right, so kept
     h = shape["stature_m"]
     assert h["scaled"] == 1.0 and abs(h["measured_m"] - h["given_m"]) < 0.1 * h["given_m"], h
+    assert "girth_area" not in shape  # body.shape_girth=keep, the default: the girth not measured
     states = (out / "states.csv").read_text().splitlines()
     assert len(states) == FRAMES + 1 and states[0].endswith("flag,spread_cm,spread_max_cm,spread_max_joint,trajectory")
     assert all(r.endswith(",raw") for r in states[1:])  # output.smooth=none: trajectory.trc as tracked
@@ -107,6 +108,7 @@ def test_bad_values_fail_before_work(scene, tmp_path):
         ("body.shape_groups=[thigh+-shin]", "shape_groups"),
         ("body.shape_groups=[thigh,wing]", "wing not a segment"),
         ("body.shape_trade=wing", "shape_trade: 'wing' not a segment"),
+        ("body.shape_girth=wide", "shape_girth"),
         ("filter.ensemble=0", "filter.ensemble"),
         ("body.shape_rate=-30", "shape_rate"),
         ("body.shape_rate=nan", "shape_rate"),
@@ -435,6 +437,9 @@ def test_shape_groups_reach_the_fit(tmp_path):
     assert asked["groups"] == (("thigh", "shin"), ("trunk",), ("upper_arm", "forearm"))
     _body_shape(_cfg("body=full"), tracker, capture, 0, 90, "cpu", tmp_path)
     assert asked["groups"] == (("thigh", "shin"),) and asked["trade"] is None  # the default: the legs alone
+    assert asked["girth"] == "keep"  # and no girth from the silhouettes' area
+    _body_shape(_cfg("body=full", "body.shape_girth=area"), tracker, capture, 0, 90, "cpu", tmp_path)
+    assert asked["girth"] == "area"
     tracker.body = load_body("paper8")
     _body_shape(_cfg("body=paper8"), tracker, capture, 0, 90, "cpu", tmp_path)
     assert asked["groups"] == (("thigh", "shin"), ("girth",)) and asked["trade"] == "trunk"  # paper8's: the girth too, the trunk against the legs

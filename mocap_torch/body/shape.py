@@ -20,9 +20,10 @@ from ..observe.hull import grid_box, inside_hull
 __all__ = ["write_shape", "read_shape", "head_top"]
 
 
-def write_shape(path: str | Path, body, frames, objective, seconds: float, height: dict | None = None) -> dict:
-    """Write the body's current shape (factors, lengths) with the fit's frames, objective and time (and ``height``,
-    :attr:`~mocap_torch.refine.ShapeFit.height`: the size measured before the fit); returns the record."""
+def write_shape(path: str | Path, body, frames, objective, seconds: float, height: dict | None = None, girth: dict | None = None) -> dict:
+    """Write the body's current shape (factors, lengths) with the fit's frames, objective and time (and ``height``
+    and ``girth``, :attr:`~mocap_torch.refine.ShapeFit.height` and ``girth``: what was measured before the fit);
+    returns the record."""
     record = {
         "model": body.name,
         "height": body.height,
@@ -34,6 +35,8 @@ def write_shape(path: str | Path, body, frames, objective, seconds: float, heigh
     }
     if height:
         record["stature_m"] = dict(height)
+    if girth:
+        record["girth_area"] = dict(girth)
     atomic_write_text(path, json.dumps(record, indent=2))
     return record
 
