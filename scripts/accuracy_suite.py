@@ -530,13 +530,19 @@ def run_summary(metrics: dict, mpjpe: Optional[float] = None) -> dict:
 SHAPE_SEGMENTS = {"thigh": "thigh", "shin": "shin", "trunk": "pelvis_to_neck", "upper_arm": "upper_arm", "forearm": "forearm"}
 
 
-def shape_summary(path: Path, truth: dict) -> Optional[dict]:
+def shape_summary(path: Path, truth: dict, true_girth: Optional[float] = None) -> Optional[dict]:
     """A run's fitted segment lengths (``body.shape=auto``'s body_shape.json) against the true ones, and the
-    table's (the lengths before the fit, scaled by height): ``{segment: {fitted, table, true}}``, ``seconds``."""
+    table's (the lengths before the fit, scaled by height): ``{segment: {fitted, table, true}}``, ``seconds``;
+    and ``girth``: its girth factor, fitted or measured (``body.shape_girth=area``), the table's (scaled with
+    the height) and ``true_girth`` (the scene's girth where its subject is the model's own body, else None)."""
     if not path.is_file():
         return None
     d = json.loads(path.read_text())
     out: dict = {"seconds": d.get("seconds"), "segments": {}}
+    girth = (d.get("shape") or {}).get("girth")
+    if girth is not None:
+        table = (d.get("girth_area") or {}).get("given", (d.get("stature_m") or {}).get("scaled", 1.0))
+        out["girth"] = {"fitted": girth, "table": table, "true": true_girth}
     for seg, true_name in SHAPE_SEGMENTS.items():
         fitted = (d.get("lengths_m") or {}).get(seg)
         factor = (d.get("shape") or {}).get(seg)
@@ -555,13 +561,20 @@ def shape_overall(rows: dict[str, dict]) -> dict:
             a["fitted"].append(v["fitted"] - v["true"])
             if v.get("table") is not None:
                 a["table"].append(v["table"] - v["true"])
-    return {
+    out = {
         seg: {
             "fitted_abs_cm": 100 * float(np.mean(np.abs(a["fitted"]))), "fitted_bias_cm": 100 * float(np.mean(a["fitted"])),
             "table_abs_cm": 100 * float(np.mean(np.abs(a["table"]))) if a["table"] else None, "scenes": len(a["fitted"]),
         }  # fmt: skip
         for seg, a in acc.items()
     }
+    known = [g for g in ((r.get("body_shape") or {}).get("girth") for r in rows.values()) if g and g.get("true") is not None]
+    if known:  # a factor, not cm
+        out["girth"] = {
+            "fitted_abs": float(np.mean([abs(g["fitted"] - g["true"]) for g in known])), "fitted_bias": float(np.mean([g["fitted"] - g["true"] for g in known])),
+            "table_abs": float(np.mean([abs(g["table"] - g["true"]) for g in known])), "scenes": len(known),
+        }  # fmt: skip
+    return out
 
 
 def _shape_lines(b: dict, markdown: bool) -> list[str]:
@@ -571,6 +584,7 @@ def _shape_lines(b: dict, markdown: bool) -> list[str]:
     if not runs:
         return []
     segs = [k for k in SHAPE_SEGMENTS if any(k in r["body_shape"]["segments"] for r in runs.values())]
+    girths = any(r["body_shape"].get("girth") for r in runs.values())
     rows = []
     for n, r in runs.items():
         sh = r["body_shape"]
@@ -578,17 +592,27 @@ def _shape_lines(b: dict, markdown: bool) -> list[str]:
         for k in segs:
             v = sh["segments"].get(k)
             cells.append("-" if v is None else f"{100 * v['fitted']:.1f} / {_f(None if v['table'] is None else 100 * v['table'])} / {100 * v['true']:.1f}")
+        if girths:
+            g = sh.get("girth")
+            cells.append("-" if g is None else f"{g['fitted']:.2f} / {_f(g['table'], 2)} / {_f(g['true'], 2)}")
         cells.append(_f(sh.get("seconds")))
         rows.append(cells)
     ov = shape_overall({n: r for n, r in runs.items() if n in b["held_out"]})
     if ov:
+        g = ov.get("girth")
         rows.append(
             ["held-out mean abs error (bias)"]
             + [f"{ov[k]['fitted_abs_cm']:.1f} ({ov[k]['fitted_bias_cm']:+.1f}) / {_f(ov[k]['table_abs_cm'])}" if k in ov else "-" for k in segs]
+            + ([f"{g['fitted_abs']:.2f} ({g['fitted_bias']:+.2f}) / {g['table_abs']:.2f} ({g['scenes']} scenes)" if g else "-"] if girths else [])
             + [""]
         )  # fmt: skip
-    head = ["scene", *(f"{k} fitted / table / true cm" for k in segs), "fit s"]
-    return ["", "body shape (body.shape=auto): each segment's fitted length, the table's (scaled by height) and the truth", _table([head, *rows], markdown, header=True)]
+    head = ["scene", *(f"{k} fitted / table / true cm" for k in segs), *(["girth fitted / table / true"] if girths else []), "fit s"]
+    return [
+        "",
+        "body shape (body.shape=auto): each segment's fitted length, the table's (scaled by height) and the truth; the girth factor "
+        "(true only where the subject is the model's own body, mocap-synth's and the default scene's)",
+        _table([head, *rows], markdown, header=True),
+    ]
 
 
 def worst_recovery(recoveries: Iterable[list]) -> Any:
@@ -994,7 +1018,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         m = run_dir / "metrics.json"
         if m.is_file():
             runs[body][d["name"]] = run_summary(json.loads(m.read_text()), mpjpe_mm(run_dir / "errors.csv"))
-            shape = shape_summary(run_dir / "body_shape.json", d.get("true_segments_m") or {})
+            true_girth = d.get("girth") if d.get("generator") in ("synth", "default") else None  # foreign_scene's body is not ours
+            shape = shape_summary(run_dir / "body_shape.json", d.get("true_segments_m") or {}, true_girth)
             if shape:
                 runs[body][d["name"]]["body_shape"] = shape
     timings = {"generation_s": round(t_gen, 1), "tracking_s": round(t_track, 1), "generation_per_scene_s": gen_s, "tracking_per_run_s": track_s}

@@ -231,6 +231,25 @@ def test_true_shape_file_holds_the_truths_lengths(suite, tmp_path):
     assert suite.parse(["--true-shape"]).true_shape and not suite.parse([]).true_shape
 
 
+def test_the_shape_table_reports_the_girth_against_a_known_truth(suite, tmp_path):
+    """The girth factor of body_shape.json (measured: ``girth_area``) beside the table's and, where the subject is
+    the model's own body, the scene's; the overall row counts only the scenes with a truth."""
+    p = tmp_path / "body_shape.json"
+    rec = {"shape": {"thigh": 1.1, "shin": 1.1, "girth": 1.22}, "lengths_m": {"thigh": 0.44, "shin": 0.44}, "seconds": 3.0,
+           "girth_area": {"given": 1.05, "measured": 1.22, "area_ratio": 0.86}}  # fmt: skip
+    p.write_text(json.dumps(rec))
+    truth = {"thigh": 0.45, "shin": 0.43}
+    known, foreign = suite.shape_summary(p, truth, 1.2), suite.shape_summary(p, truth, None)
+    assert known["girth"] == {"fitted": 1.22, "table": 1.05, "true": 1.2} and foreign["girth"]["true"] is None
+    ov = suite.shape_overall({"S2": {"body_shape": known}, "F1": {"body_shape": foreign}})
+    assert ov["girth"]["scenes"] == 1 and ov["girth"]["fitted_abs"] == pytest.approx(0.02) and ov["girth"]["table_abs"] == pytest.approx(0.15)
+    text = "\n".join(suite._shape_lines({"held_out": {"S2": {"body_shape": known}, "F1": {"body_shape": foreign}}}, markdown=True))
+    assert "girth fitted / table / true" in text and "1.22 / 1.05 / 1.20" in text and "1.22 / 1.05 / -" in text and "(1 scenes)" in text
+    rec.pop("girth_area")
+    p.write_text(json.dumps(rec))
+    assert suite.shape_summary(p, truth, None)["girth"]["table"] == 1.0  # nothing measured, nothing scaled: the table's
+
+
 def test_suite_compare_counts_scenes_per_draw_and_over_draws(tmp_path):
     """scripts/suite_compare.py: per draw the means and on how many scenes the MPJPE got
     lower or higher; over the draws the mean of the draws' means and the summed counts."""
