@@ -308,9 +308,7 @@ def girth_from_area(
     def ratio() -> float | None:
         r = []
         for q, m in zip(poses, maps):
-            seen = m.silhouette_area.reshape(-1) > min_area
-            if m.camera_weight is not None:
-                seen = seen & (m.camera_weight.reshape(-1) > 0)
+            seen = m.seen(min_area).reshape(-1)
             if int(seen.sum()) < 2:
                 continue
             area = likelihood.overlap(q[None].to(body.dtype), m).area.reshape(-1)

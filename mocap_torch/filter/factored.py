@@ -341,13 +341,6 @@ def initial_poses(
     return q[picks]
 
 
-def _seen(maps: FrameMaps, min_area: float) -> torch.Tensor:
-    ok = maps.silhouette_area > min_area
-    if maps.camera_weight is not None:
-        ok = ok & (maps.camera_weight > 0)
-    return ok
-
-
 def _fit(likelihood: Likelihood, pose: torch.Tensor, maps: FrameMaps, min_area: float = 20.0) -> float:
     """Intersection over union of the pose ``(D,)`` and the silhouettes, averaged over the cameras that see the subject.
 
@@ -355,7 +348,7 @@ def _fit(likelihood: Likelihood, pose: torch.Tensor, maps: FrameMaps, min_area: 
     known obstacles left out, as the likelihood's settings say).
     """
     p = likelihood.pixel(pose[None], maps, iou=True)[0]
-    ok = _seen(maps, min_area)
+    ok = maps.seen(min_area)
     return float(p[ok].mean()) if bool(ok.any()) else 0.0
 
 
@@ -598,7 +591,7 @@ class FactoredFilter:
         """Track one frame; returns its estimate."""
         cfg = self.settings
         timings: dict[str, float] = {}
-        seen = int(_seen(maps, cfg.min_silhouette).sum())
+        seen = int(maps.seen(cfg.min_silhouette).sum())
         reinit = False
         starts = None  # the hypotheses this frame is filtered from: (particles, log weights, turned)
         if self.particles is None or (self._low_fit >= cfg.lost_frames and seen >= 2):

@@ -32,9 +32,7 @@ def inside_hull(maps, points: torch.Tensor, min_area: float = 50.0) -> torch.Ten
     if maps.occluder_depth is not None:  # behind a known obstacle the camera cannot tell
         sees = sees & (depth < maps.occluder_depth[:, 0][cam, v, u])
     on = sil[cam, v, u] & sees
-    judged = maps.silhouette_area > min_area
-    if maps.camera_weight is not None:
-        judged = judged & (maps.camera_weight > 0)
+    judged = maps.seen(min_area)
     return (on | ~sees | ~judged[None]).all(1) & ((on & judged[None]).sum(1) >= 2)
 
 

@@ -176,6 +176,11 @@ class FrameMaps:
     keypoints: torch.Tensor | None = None
     keypoint_size: torch.Tensor | None = None
 
+    def seen(self, min_area: float) -> torch.Tensor:
+        """``(V,)`` bool: the cameras whose silhouette holds more than ``min_area`` pixels and that take part this frame."""
+        ok = self.silhouette_area > min_area
+        return ok if self.camera_weight is None else ok & (self.camera_weight > 0)
+
     @classmethod
     def from_observations(cls, obs, cameras: Cameras, camera_weight=None, occluder_depth=None, max_distance=None, keypoints=None, keypoint_size=None) -> "FrameMaps":
         sil = obs.silhouette
